@@ -1,0 +1,1 @@
+//! World models (filled by the model issue).
