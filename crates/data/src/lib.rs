@@ -1,1 +1,25 @@
-//! data
+//! Datasets on disk and everything that reads them for training and evaluation.
+//!
+//! A dataset is a directory of numpy `.npy` columns (one row per env step, SPEC §3.1) plus
+//! a `meta.json`. Columns are memory-mapped on read, so datasets larger than memory work.
+
+mod clips;
+mod collect;
+mod dataset;
+mod error;
+mod meta;
+mod normalise;
+pub mod npy;
+mod protocol;
+mod summary;
+pub mod writer;
+
+pub use clips::{ClipBatch, ClipIndex, ClipSampler, FRAMESKIP, split_episodes};
+pub use collect::{CollectConfig, collect};
+pub use dataset::Dataset;
+pub use error::DataError;
+pub use meta::{FORMAT_VERSION, Meta};
+pub use normalise::ActionStats;
+pub use protocol::{EvalPair, GOAL_OFFSET, eval_pairs, noop_share, valid_start_rows};
+pub use summary::Summary;
+pub use writer::{DatasetSpec, DatasetWriter, Episode};

@@ -72,6 +72,8 @@ pub trait Env: Send {
     fn state_dim(&self) -> usize {
         self.state_columns().iter().map(|c| c.width).sum()
     }
+    /// Steps per collected episode at most (the data policy's horizon, SPEC §4).
+    fn max_episode_steps(&self) -> usize;
     /// Samples a new start state and goal from `seed`.
     fn reset(&mut self, seed: u64);
     /// The flat state that `set_state` restores.

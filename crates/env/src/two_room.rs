@@ -41,6 +41,9 @@ pub const DOOR_REACH_TOL: f32 = 10.5;
 /// Standard deviation of the expert's per-component action noise.
 pub const EXPERT_NOISE_STD: f32 = 2.0;
 
+/// Expert episodes end at success or after this many steps.
+pub const EPISODE_STEPS: usize = 100;
+
 const STATE_COLUMNS: &[StateColumn] = &[StateColumn {
     name: "proprio",
     width: 2,
@@ -134,6 +137,10 @@ impl Env for TwoRoom {
 
     fn state_columns(&self) -> &'static [StateColumn] {
         STATE_COLUMNS
+    }
+
+    fn max_episode_steps(&self) -> usize {
+        EPISODE_STEPS
     }
 
     fn reset(&mut self, seed: u64) {

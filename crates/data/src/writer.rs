@@ -1,0 +1,195 @@
+use std::path::{Path, PathBuf};
+
+use crate::meta::StateColumnMeta;
+use crate::npy::{DType, NpyWriter};
+use crate::{DataError, FORMAT_VERSION, Meta};
+
+/// One recorded episode, rows in time order (row t = frame o_t and the action taken from it;
+/// the last row's action is NaN).
+#[derive(Debug, Clone, Default)]
+pub struct Episode {
+    /// `[len, S, S, 3]` uint8.
+    pub pixels: Vec<u8>,
+    /// `[len, A]`.
+    pub actions: Vec<f32>,
+    /// `[len, state_dim]`, the state columns side by side.
+    pub states: Vec<f32>,
+    pub len: usize,
+}
+
+/// Writes a dataset into a hidden temporary directory beside `out`, renamed to `out` by
+/// [`DatasetWriter::finish`]: an interrupted run never leaves a half dataset under the
+/// final name (the temporary is removed on drop).
+pub struct DatasetWriter {
+    out: PathBuf,
+    tmp: PathBuf,
+    meta: Meta,
+    overwrite: bool,
+    pixels: NpyWriter,
+    action: NpyWriter,
+    ep_idx: NpyWriter,
+    step_idx: NpyWriter,
+    states: Vec<NpyWriter>,
+    ep_offset: Vec<i64>,
+    ep_len: Vec<i32>,
+    finished: bool,
+}
+
+/// What the writer needs to know before the first episode.
+#[derive(Debug, Clone)]
+pub struct DatasetSpec {
+    pub env: String,
+    pub image_size: usize,
+    pub action_dim: usize,
+    pub state_columns: Vec<(String, usize)>,
+    pub policy: String,
+    pub seed: u64,
+    pub max_episode_steps: usize,
+}
+
+impl DatasetWriter {
+    pub fn create(out: &Path, spec: DatasetSpec, overwrite: bool) -> Result<Self, DataError> {
+        if out.exists() && !overwrite {
+            return Err(DataError::new(
+                out,
+                "already exists (pass --force to replace it)",
+            ));
+        }
+        let name = out
+            .file_name()
+            .ok_or_else(|| DataError::new(out, "not a directory name"))?;
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
+        let tmp = parent.join(format!(
+            ".{}.tmp-{}",
+            name.to_string_lossy(),
+            std::process::id()
+        ));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+        }
+        std::fs::create_dir(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+        let s = spec.image_size;
+        let col = |n: &str, dt, shape: &[usize]| {
+            NpyWriter::create(&tmp.join(format!("{n}.npy")), dt, shape)
+        };
+        let pixels = col("pixels", DType::U8, &[s, s, 3])?;
+        let action = col("action", DType::F32, &[spec.action_dim])?;
+        let ep_idx = col("ep_idx", DType::I32, &[])?;
+        let step_idx = col("step_idx", DType::I32, &[])?;
+        let states = spec
+            .state_columns
+            .iter()
+            .map(|(n, w)| col(n, DType::F32, &[*w]))
+            .collect::<Result<_, _>>()?;
+        let meta = Meta {
+            format_version: FORMAT_VERSION,
+            env: spec.env,
+            image_size: s,
+            action_dim: spec.action_dim,
+            policy: spec.policy,
+            seed: spec.seed,
+            episodes: 0,
+            frames: 0,
+            max_episode_steps: spec.max_episode_steps,
+            state_columns: spec
+                .state_columns
+                .iter()
+                .map(|(n, w)| StateColumnMeta {
+                    name: n.clone(),
+                    width: *w,
+                })
+                .collect(),
+            created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
+        };
+        Ok(DatasetWriter {
+            out: out.to_path_buf(),
+            tmp,
+            meta,
+            overwrite,
+            pixels,
+            action,
+            ep_idx,
+            step_idx,
+            states,
+            ep_offset: Vec::new(),
+            ep_len: Vec::new(),
+            finished: false,
+        })
+    }
+
+    pub fn meta(&self) -> &Meta {
+        &self.meta
+    }
+
+    pub fn append(&mut self, ep: &Episode) -> Result<(), DataError> {
+        let m = &self.meta;
+        let state_dim: usize = m.state_columns.iter().map(|c| c.width).sum();
+        assert_eq!(
+            ep.pixels.len(),
+            ep.len * m.image_size * m.image_size * 3,
+            "episode pixels"
+        );
+        assert_eq!(ep.actions.len(), ep.len * m.action_dim, "episode actions");
+        assert_eq!(ep.states.len(), ep.len * state_dim, "episode states");
+        let e = self.ep_len.len() as i32;
+        self.ep_offset.push(m.frames as i64);
+        self.ep_len.push(ep.len as i32);
+        self.pixels.write_bytes(&ep.pixels)?;
+        self.action.write_f32(&ep.actions)?;
+        self.ep_idx.write_i32(&vec![e; ep.len])?;
+        self.step_idx
+            .write_i32(&(0..ep.len as i32).collect::<Vec<_>>())?;
+        let mut start = 0;
+        for (c, w) in self.meta.state_columns.iter().zip(self.states.iter_mut()) {
+            let col: Vec<f32> = (0..ep.len)
+                .flat_map(|t| ep.states[t * state_dim + start..][..c.width].to_vec())
+                .collect();
+            w.write_f32(&col)?;
+            start += c.width;
+        }
+        self.meta.frames += ep.len;
+        self.meta.episodes += 1;
+        Ok(())
+    }
+
+    /// Finishes every column, writes `meta.json` and moves the dataset to its final name.
+    pub fn finish(mut self) -> Result<Meta, DataError> {
+        let tmp = self.tmp.clone();
+        for w in [
+            &mut self.pixels,
+            &mut self.action,
+            &mut self.ep_idx,
+            &mut self.step_idx,
+        ] {
+            w.finish()?;
+        }
+        for w in self.states.iter_mut() {
+            w.finish()?;
+        }
+        let mut off = NpyWriter::create(&tmp.join("ep_offset.npy"), DType::I64, &[])?;
+        off.write_i64(&self.ep_offset)?;
+        off.finish()?;
+        let mut len = NpyWriter::create(&tmp.join("ep_len.npy"), DType::I32, &[])?;
+        len.write_i32(&self.ep_len)?;
+        len.finish()?;
+        self.meta.write(&tmp)?;
+        if self.out.exists() && self.overwrite {
+            std::fs::remove_dir_all(&self.out).map_err(|e| DataError::io(&self.out, e))?;
+        }
+        std::fs::rename(&tmp, &self.out).map_err(|e| DataError::io(&self.out, e))?;
+        self.finished = true;
+        Ok(self.meta.clone())
+    }
+}
+
+impl Drop for DatasetWriter {
+    fn drop(&mut self) {
+        if !self.finished {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
