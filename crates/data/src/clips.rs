@@ -143,8 +143,7 @@ impl ClipSampler {
         let (epoch, pos) = (step / per_epoch, (step % per_epoch) as usize);
         if self.cached.as_ref().is_none_or(|(e, _)| *e != epoch) {
             let mut order: Vec<usize> = (0..self.index.len()).collect();
-            let mut rng =
-                ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch);
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch);
             order.shuffle(&mut rng);
             self.cached = Some((epoch, order));
         }

@@ -75,12 +75,8 @@ fn run_episode(cfg: &CollectConfig, e: usize, max_steps: usize) -> Result<Episod
 /// Collects `cfg.episodes` episodes into a new dataset at `cfg.out`. `progress` is called
 /// after each written chunk with (episodes done, frames done). The same config gives the
 /// same bytes.
-pub fn collect(
-    cfg: &CollectConfig,
-    mut progress: impl FnMut(usize, usize),
-) -> Result<Meta, DataError> {
-    let probe: Box<dyn Env> =
-        make_env(&cfg.env).map_err(|e| DataError::new(&cfg.out, e.to_string()))?;
+pub fn collect(cfg: &CollectConfig, mut progress: impl FnMut(usize, usize)) -> Result<Meta, DataError> {
+    let probe: Box<dyn Env> = make_env(&cfg.env).map_err(|e| DataError::new(&cfg.out, e.to_string()))?;
     make_policy(&cfg.env, &cfg.policy, 0).map_err(|e| DataError::new(&cfg.out, e.to_string()))?;
     if cfg.image_size == 0 || cfg.episodes == 0 {
         return Err(DataError::new(

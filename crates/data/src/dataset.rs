@@ -34,30 +34,15 @@ fn expect(a: &NpyArray, dtype: DType, shape: &[Option<usize>]) -> Result<(), Dat
     if a.dtype != dtype {
         return Err(DataError::new(
             &a.path,
-            format!(
-                "dtype {} but the dataset needs {}",
-                a.dtype.name(),
-                dtype.name()
-            ),
+            format!("dtype {} but the dataset needs {}", a.dtype.name(), dtype.name()),
         ));
     }
-    let fits = a.shape.len() == shape.len()
-        && a.shape
-            .iter()
-            .zip(shape)
-            .all(|(g, e)| e.is_none_or(|e| e == *g));
+    let fits = a.shape.len() == shape.len() && a.shape.iter().zip(shape).all(|(g, e)| e.is_none_or(|e| e == *g));
     if !fits {
-        let want: Vec<String> = shape
-            .iter()
-            .map(|d| d.map_or("N".into(), |d| d.to_string()))
-            .collect();
+        let want: Vec<String> = shape.iter().map(|d| d.map_or("N".into(), |d| d.to_string())).collect();
         return Err(DataError::new(
             &a.path,
-            format!(
-                "shape {:?} but the dataset needs [{}]",
-                a.shape,
-                want.join(", ")
-            ),
+            format!("shape {:?} but the dataset needs [{}]", a.shape, want.join(", ")),
         ));
     }
     Ok(())
@@ -72,11 +57,7 @@ impl Dataset {
             return Err(DataError::new(dir, "dataset directory not found"));
         }
         let meta = Meta::read(dir)?;
-        let (n, e, s) = (
-            Some(meta.frames),
-            Some(meta.episodes),
-            Some(meta.image_size),
-        );
+        let (n, e, s) = (Some(meta.frames), Some(meta.episodes), Some(meta.image_size));
         let pixels = open_column(dir, &["pixels"])?;
         expect(&pixels, DType::U8, &[n, s, s, Some(3)])?;
         let action = open_column(dir, &["action"])?;
@@ -250,22 +231,14 @@ impl Dataset {
 
     /// Action mean/std over rows without NaN (LeWM's normaliser).
     pub fn action_stats(&self) -> Result<ActionStats, DataError> {
-        ActionStats::from_actions(self.actions(), self.action_dim()).ok_or_else(|| {
-            DataError::new(
-                &self.action.path,
-                "no finite action rows to compute statistics from",
-            )
-        })
+        ActionStats::from_actions(self.actions(), self.action_dim())
+            .ok_or_else(|| DataError::new(&self.action.path, "no finite action rows to compute statistics from"))
     }
 
     /// Size of all column files on disk, in bytes.
     pub fn disk_bytes(&self) -> u64 {
         std::fs::read_dir(&self.dir)
-            .map(|d| {
-                d.filter_map(|e| e.ok()?.metadata().ok())
-                    .map(|m| m.len())
-                    .sum()
-            })
+            .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
             .unwrap_or(0)
     }
 }

@@ -38,16 +38,14 @@ impl Meta {
     pub fn read(dir: &Path) -> Result<Meta, DataError> {
         let path = dir.join(META_FILE);
         let text = std::fs::read_to_string(&path).map_err(|e| DataError::io(&path, e))?;
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| DataError::new(&path, format!("not valid JSON: {e}")))?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| DataError::new(&path, format!("not valid JSON: {e}")))?;
         match value.get("format_version").and_then(|v| v.as_u64()) {
             Some(v) if v == FORMAT_VERSION as u64 => {}
             Some(v) => {
                 return Err(DataError::new(
                     &path,
-                    format!(
-                        "dataset format version {v}, this fastlewm reads version {FORMAT_VERSION}"
-                    ),
+                    format!("dataset format version {v}, this fastlewm reads version {FORMAT_VERSION}"),
                 ));
             }
             None => {
@@ -57,8 +55,7 @@ impl Meta {
                 ));
             }
         }
-        serde_json::from_value(value)
-            .map_err(|e| DataError::new(&path, format!("invalid metadata: {e}")))
+        serde_json::from_value(value).map_err(|e| DataError::new(&path, format!("invalid metadata: {e}")))
     }
 
     pub fn write(&self, dir: &Path) -> Result<(), DataError> {

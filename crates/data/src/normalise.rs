@@ -15,9 +15,7 @@ const MIN_STD: f64 = 1e-6;
 impl ActionStats {
     /// Statistics of `[N, dim]` actions over finite rows; `None` if there are none.
     pub fn from_actions(actions: &[f32], dim: usize) -> Option<ActionStats> {
-        let rows = actions
-            .chunks_exact(dim)
-            .filter(|r| r.iter().all(|v| v.is_finite()));
+        let rows = actions.chunks_exact(dim).filter(|r| r.iter().all(|v| v.is_finite()));
         let mut n = 0usize;
         let mut sum = vec![0f64; dim];
         let mut sq = vec![0f64; dim];
@@ -38,13 +36,7 @@ impl ActionStats {
         }
         let std = sq
             .iter()
-            .map(|s| {
-                if n > 1 {
-                    (s / (n - 1) as f64).sqrt()
-                } else {
-                    0.0
-                }
-            })
+            .map(|s| if n > 1 { (s / (n - 1) as f64).sqrt() } else { 0.0 })
             .map(|s| if s < MIN_STD { 1.0 } else { s as f32 })
             .collect();
         Some(ActionStats {

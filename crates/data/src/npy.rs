@@ -119,13 +119,11 @@ impl NpyWriter {
     pub fn write_bytes(&mut self, bytes: &[u8]) -> Result<(), DataError> {
         let row_bytes = self.row_len() * self.dtype.size();
         assert!(
-            row_bytes > 0 && bytes.len() % row_bytes == 0,
+            row_bytes > 0 && bytes.len().is_multiple_of(row_bytes),
             "partial row written to {:?}",
             self.path
         );
-        self.file
-            .write_all(bytes)
-            .map_err(|e| DataError::io(&self.path, e))?;
+        self.file.write_all(bytes).map_err(|e| DataError::io(&self.path, e))?;
         self.rows += bytes.len() / row_bytes;
         Ok(())
     }
@@ -152,8 +150,7 @@ impl NpyWriter {
         let mut shape = vec![self.rows];
         shape.extend_from_slice(&self.row_shape);
         let file = self.file.get_mut();
-        file.seek(SeekFrom::Start(0))
-            .map_err(|e| DataError::io(path, e))?;
+        file.seek(SeekFrom::Start(0)).map_err(|e| DataError::io(path, e))?;
         file.write_all(&header_text(self.dtype, &shape))
             .map_err(|e| DataError::io(path, e))?;
         file.sync_all().map_err(|e| DataError::io(path, e))?;
@@ -213,19 +210,13 @@ impl NpyArray {
         if map.len() < offset {
             return Err(bad("truncated header"));
         }
-        let header =
-            std::str::from_utf8(&map[start..offset]).map_err(|_| bad("header is not text"))?;
+        let header = std::str::from_utf8(&map[start..offset]).map_err(|_| bad("header is not text"))?;
         let descr = dict_value(header, "descr").ok_or_else(|| bad("header has no 'descr'"))?;
         let descr = descr.trim_matches(|c| c == '\'' || c == '"');
-        let dtype = DType::parse(descr)
-            .ok_or_else(|| DataError::new(path, format!("unsupported dtype '{descr}'")))?;
-        let fortran = dict_value(header, "fortran_order")
-            .ok_or_else(|| bad("header has no 'fortran_order'"))?;
+        let dtype = DType::parse(descr).ok_or_else(|| DataError::new(path, format!("unsupported dtype '{descr}'")))?;
+        let fortran = dict_value(header, "fortran_order").ok_or_else(|| bad("header has no 'fortran_order'"))?;
         if fortran.trim() != "False" {
-            return Err(DataError::new(
-                path,
-                "Fortran-ordered arrays are not supported",
-            ));
+            return Err(DataError::new(path, "Fortran-ordered arrays are not supported"));
         }
         let shape_text = dict_value(header, "shape").ok_or_else(|| bad("header has no 'shape'"))?;
         let shape = parse_shape(shape_text).ok_or_else(|| bad("unreadable shape"))?;
@@ -234,12 +225,10 @@ impl NpyArray {
         if got != expected {
             return Err(DataError::new(
                 path,
-                format!(
-                    "holds {got} data bytes but its shape {shape:?} needs {expected} (truncated or corrupt)"
-                ),
+                format!("holds {got} data bytes but its shape {shape:?} needs {expected} (truncated or corrupt)"),
             ));
         }
-        if offset % dtype.size() != 0 {
+        if !offset.is_multiple_of(dtype.size()) {
             return Err(bad("data is not aligned to its element size"));
         }
         Ok(NpyArray {
@@ -290,11 +279,7 @@ impl NpyArray {
 fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
     let pat_single = format!("'{key}'");
     let pat_double = format!("\"{key}\"");
-    let at = header
-        .find(&pat_single)
-        .or_else(|| header.find(&pat_double))?
-        + key.len()
-        + 2;
+    let at = header.find(&pat_single).or_else(|| header.find(&pat_double))? + key.len() + 2;
     let rest = header[at..].trim_start().strip_prefix(':')?.trim_start();
     let mut depth = 0;
     for (i, c) in rest.char_indices() {
@@ -355,11 +340,7 @@ mod tests {
         w.write_i64(&[5, 6, 7]).unwrap();
         w.finish().unwrap();
         let bytes = std::fs::read(&path).unwrap();
-        assert!(
-            std::str::from_utf8(&bytes[10..128])
-                .unwrap()
-                .contains("'shape': (3,)")
-        );
+        assert!(std::str::from_utf8(&bytes[10..128]).unwrap().contains("'shape': (3,)"));
         assert_eq!(NpyArray::open(&path).unwrap().as_i64(), &[5, 6, 7]);
     }
 
@@ -375,12 +356,7 @@ mod tests {
         let err = NpyArray::open(&path).unwrap_err().to_string();
         assert!(err.contains("c.npy") && err.contains("truncated"), "{err}");
         std::fs::write(&path, b"hello world, not numpy").unwrap();
-        assert!(
-            NpyArray::open(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("magic")
-        );
+        assert!(NpyArray::open(&path).unwrap_err().to_string().contains("magic"));
         std::fs::write(&path, b"").unwrap();
         assert!(NpyArray::open(&path).is_err());
     }

@@ -14,6 +14,9 @@ pub struct Summary {
     pub episode_len_mean: f64,
     pub episode_len_min: usize,
     pub episode_len_max: usize,
+    /// Episodes that ended before the step limit, i.e. at success.
+    pub episodes_ended_early: usize,
+    pub max_episode_steps: usize,
     pub action_mean: Vec<f32>,
     pub action_std: Vec<f32>,
     pub disk_bytes: u64,
@@ -31,10 +34,14 @@ impl Summary {
             image_size: ds.image_size(),
             episodes: ds.episodes(),
             frames: ds.len(),
-            episode_len_mean: lens.iter().map(|&l| l as f64).sum::<f64>()
-                / lens.len().max(1) as f64,
+            episode_len_mean: lens.iter().map(|&l| l as f64).sum::<f64>() / lens.len().max(1) as f64,
             episode_len_min: lens.iter().copied().min().unwrap_or(0) as usize,
             episode_len_max: lens.iter().copied().max().unwrap_or(0) as usize,
+            max_episode_steps: ds.meta.max_episode_steps,
+            episodes_ended_early: lens
+                .iter()
+                .filter(|&&l| (l as usize) <= ds.meta.max_episode_steps)
+                .count(),
             action_mean: stats.mean,
             action_std: stats.std,
             disk_bytes: ds.disk_bytes(),
@@ -64,14 +71,13 @@ impl std::fmt::Display for Summary {
         )?;
         writeln!(
             f,
-            "action    mean {:?}, std {:?}",
-            self.action_mean, self.action_std
+            "ended at success before the {}-step limit: {} ({:.1}%)",
+            self.max_episode_steps,
+            self.episodes_ended_early,
+            100.0 * self.episodes_ended_early as f64 / self.episodes.max(1) as f64
         )?;
-        writeln!(
-            f,
-            "on disk   {:.1} MiB",
-            self.disk_bytes as f64 / (1 << 20) as f64
-        )?;
+        writeln!(f, "action    mean {:?}, std {:?}", self.action_mean, self.action_std)?;
+        writeln!(f, "on disk   {:.1} MiB", self.disk_bytes as f64 / (1 << 20) as f64)?;
         writeln!(f, "columns")?;
         for (n, d, s) in &self.columns {
             writeln!(f, "  {n:<12} {d:<8} {s:?}")?;

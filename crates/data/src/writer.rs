@@ -50,10 +50,7 @@ pub struct DatasetSpec {
 impl DatasetWriter {
     pub fn create(out: &Path, spec: DatasetSpec, overwrite: bool) -> Result<Self, DataError> {
         if out.exists() && !overwrite {
-            return Err(DataError::new(
-                out,
-                "already exists (pass --force to replace it)",
-            ));
+            return Err(DataError::new(out, "already exists (pass --force to replace it)"));
         }
         let name = out
             .file_name()
@@ -63,19 +60,13 @@ impl DatasetWriter {
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
         std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
-        let tmp = parent.join(format!(
-            ".{}.tmp-{}",
-            name.to_string_lossy(),
-            std::process::id()
-        ));
+        let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(|e| DataError::io(&tmp, e))?;
         }
         std::fs::create_dir(&tmp).map_err(|e| DataError::io(&tmp, e))?;
         let s = spec.image_size;
-        let col = |n: &str, dt, shape: &[usize]| {
-            NpyWriter::create(&tmp.join(format!("{n}.npy")), dt, shape)
-        };
+        let col = |n: &str, dt, shape: &[usize]| NpyWriter::create(&tmp.join(format!("{n}.npy")), dt, shape);
         let pixels = col("pixels", DType::U8, &[s, s, 3])?;
         let action = col("action", DType::F32, &[spec.action_dim])?;
         let ep_idx = col("ep_idx", DType::I32, &[])?;
@@ -141,8 +132,7 @@ impl DatasetWriter {
         self.pixels.write_bytes(&ep.pixels)?;
         self.action.write_f32(&ep.actions)?;
         self.ep_idx.write_i32(&vec![e; ep.len])?;
-        self.step_idx
-            .write_i32(&(0..ep.len as i32).collect::<Vec<_>>())?;
+        self.step_idx.write_i32(&(0..ep.len as i32).collect::<Vec<_>>())?;
         let mut start = 0;
         for (c, w) in self.meta.state_columns.iter().zip(self.states.iter_mut()) {
             let col: Vec<f32> = (0..ep.len)
@@ -159,12 +149,7 @@ impl DatasetWriter {
     /// Finishes every column, writes `meta.json` and moves the dataset to its final name.
     pub fn finish(mut self) -> Result<Meta, DataError> {
         let tmp = self.tmp.clone();
-        for w in [
-            &mut self.pixels,
-            &mut self.action,
-            &mut self.ep_idx,
-            &mut self.step_idx,
-        ] {
+        for w in [&mut self.pixels, &mut self.action, &mut self.ep_idx, &mut self.step_idx] {
             w.finish()?;
         }
         for w in self.states.iter_mut() {

@@ -30,8 +30,7 @@ fn build(dir: &Path, lens: &[usize]) -> PathBuf {
             ..Default::default()
         };
         for t in 0..len {
-            ep.pixels
-                .extend(std::iter::repeat_n((r % 251) as u8, S * S * 3));
+            ep.pixels.extend(std::iter::repeat_n((r % 251) as u8, S * S * 3));
             if t + 1 == len {
                 ep.actions.extend([f32::NAN, f32::NAN]);
             } else {
@@ -100,10 +99,7 @@ fn an_unfinished_writer_leaves_nothing_under_the_final_name() {
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
     // An existing dataset is not replaced without overwrite.
     let dir = build(tmp.path(), &[3]);
-    let err = DatasetWriter::create(&dir, spec, false)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = DatasetWriter::create(&dir, spec, false).err().unwrap().to_string();
     assert!(err.contains("already exists"), "{err}");
 }
 
@@ -140,13 +136,10 @@ fn bad_datasets_are_one_line_errors_naming_the_file() {
     // Row count mismatch: a proprio column with one row too few.
     let d = fresh();
     let mut w = NpyWriter::create(&d.join("proprio.npy"), DType::F32, &[2]).unwrap();
-    w.write_f32(&vec![0.0; 19 * 2]).unwrap();
+    w.write_f32(&[0.0; 19 * 2]).unwrap();
     w.finish().unwrap();
     let e = open_err(&d);
-    assert!(
-        e.contains("proprio.npy") && e.contains("shape [19, 2]"),
-        "{e}"
-    );
+    assert!(e.contains("proprio.npy") && e.contains("shape [19, 2]"), "{e}");
 
     // Wrong dtype.
     let d = fresh();
@@ -251,9 +244,7 @@ fn sampler_is_seeded_epoch_wise_and_a_pure_function_of_the_step() {
     let per_epoch = a.batches_per_epoch();
     assert_eq!(per_epoch, 32 / 4);
     // One epoch covers every clip exactly once.
-    let mut seen: Vec<usize> = (0..per_epoch as u64)
-        .flat_map(|s| a.batch_indices(s))
-        .collect();
+    let mut seen: Vec<usize> = (0..per_epoch as u64).flat_map(|s| a.batch_indices(s)).collect();
     seen.sort_unstable();
     assert_eq!(seen, (0..32).collect::<Vec<_>>());
     // Jumping straight to a step gives the same batch (resume).
@@ -290,14 +281,8 @@ fn protocol_starts_leave_25_steps_in_the_episode() {
         assert_eq!(p.goal, p.start + 25);
         assert_eq!(ds.ep_idx()[p.goal], ds.ep_idx()[p.start]);
     }
-    assert_eq!(
-        eval_pairs(&ds, 5, 42).unwrap(),
-        eval_pairs(&ds, 5, 42).unwrap()
-    );
-    assert_ne!(
-        eval_pairs(&ds, 5, 42).unwrap(),
-        eval_pairs(&ds, 5, 43).unwrap()
-    );
+    assert_eq!(eval_pairs(&ds, 5, 42).unwrap(), eval_pairs(&ds, 5, 42).unwrap());
+    assert_ne!(eval_pairs(&ds, 5, 42).unwrap(), eval_pairs(&ds, 5, 43).unwrap());
     let e = eval_pairs(&ds, 9, 42).unwrap_err().to_string();
     assert!(e.contains("only 8 rows"), "{e}");
     // No-op share with a state test: proprio x differs by exactly 25 within an episode.

@@ -19,11 +19,7 @@ pub enum EnvError {
     #[error("unknown environment '{0}' (known: {known})", known = ENV_NAMES.join(", "))]
     UnknownEnv(String),
     #[error("unknown policy '{policy}' for environment '{env}' (known: {known})")]
-    UnknownPolicy {
-        env: String,
-        policy: String,
-        known: String,
-    },
+    UnknownPolicy { env: String, policy: String, known: String },
     #[error("state of length {got} given to '{env}', which expects {expected}")]
     StateLength {
         env: &'static str,
@@ -37,10 +33,7 @@ pub enum EnvError {
         got: usize,
     },
     #[error("non-finite value in {what} given to '{env}'")]
-    NonFinite {
-        env: &'static str,
-        what: &'static str,
-    },
+    NonFinite { env: &'static str, what: &'static str },
 }
 
 /// What one environment step reports.

@@ -29,7 +29,7 @@ impl RandomPolicy {
 
 impl Policy for RandomPolicy {
     fn begin_episode(&mut self, _env: &dyn Env, seed: u64) {
-        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_a11_u64);
+        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0005_eed0_fa11_u64);
     }
 
     fn act(&mut self, env: &dyn Env) -> Vec<f32> {

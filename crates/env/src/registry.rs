@@ -41,18 +41,12 @@ mod tests {
     #[test]
     fn registry_builds_known_envs_and_names_the_unknown() {
         let env = make_env("two-room").unwrap();
-        assert_eq!(
-            (env.name(), env.action_dim(), env.state_dim()),
-            ("two-room", 2, 2)
-        );
+        assert_eq!((env.name(), env.action_dim(), env.state_dim()), ("two-room", 2, 2));
         let err = make_env("three-room").err().unwrap().to_string();
         assert_eq!(err, "unknown environment 'three-room' (known: two-room)");
         assert!(make_policy("two-room", "expert", 0).is_ok());
         assert!(make_policy("two-room", "random", 0).is_ok());
-        let err = make_policy("two-room", "oracle", 0)
-            .err()
-            .unwrap()
-            .to_string();
+        let err = make_policy("two-room", "oracle", 0).err().unwrap().to_string();
         assert!(
             err.contains("unknown policy 'oracle'") && err.contains("expert, random"),
             "{err}"

@@ -92,8 +92,7 @@ impl TwoRoom {
 
     /// Whether a reset position lies in the band the agent may not start in.
     pub fn in_wall_band(x: f32) -> bool {
-        (WALL_CENTER - WALL_HALF - AGENT_RADIUS..=WALL_CENTER + WALL_HALF + AGENT_RADIUS)
-            .contains(&x)
+        (WALL_CENTER - WALL_HALF - AGENT_RADIUS..=WALL_CENTER + WALL_HALF + AGENT_RADIUS).contains(&x)
     }
 
     /// One kinematic update, exactly as SPEC §4: clip, move, clamp to the border, then the
@@ -166,8 +165,10 @@ impl Env for TwoRoom {
     }
 
     fn set_state(&mut self, state: &[f32]) -> Result<(), EnvError> {
-        check_len("two-room", state, 2, |env, expected, got| {
-            EnvError::StateLength { env, expected, got }
+        check_len("two-room", state, 2, |env, expected, got| EnvError::StateLength {
+            env,
+            expected,
+            got,
         })?;
         check_finite("two-room", state, "state")?;
         self.agent = [state[0], state[1]];
@@ -179,8 +180,10 @@ impl Env for TwoRoom {
     }
 
     fn set_goal_state(&mut self, goal: &[f32]) -> Result<(), EnvError> {
-        check_len("two-room", goal, 2, |env, expected, got| {
-            EnvError::StateLength { env, expected, got }
+        check_len("two-room", goal, 2, |env, expected, got| EnvError::StateLength {
+            env,
+            expected,
+            got,
         })?;
         check_finite("two-room", goal, "goal state")?;
         self.target = [goal[0], goal[1]];
@@ -188,8 +191,10 @@ impl Env for TwoRoom {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError> {
-        check_len("two-room", action, 2, |env, expected, got| {
-            EnvError::ActionLength { env, expected, got }
+        check_len("two-room", action, 2, |env, expected, got| EnvError::ActionLength {
+            env,
+            expected,
+            got,
         })?;
         check_finite("two-room", action, "action")?;
         self.agent = Self::next_position(self.agent, [action[0], action[1]]);
@@ -216,6 +221,9 @@ fn wall_pixel(c: usize, r: usize) -> bool {
     border_line(c) || border_line(r) || wall
 }
 
+/// Rendered static backgrounds by (width, height).
+type BackgroundCache = HashMap<(usize, usize), Arc<Vec<u8>>>;
+
 /// Overlap of output pixel `i` (spanning `[i*s, (i+1)*s)` in world units) with each world
 /// pixel cell `[k, k+1)`, as (first cell, weights).
 fn cell_weights(i: usize, s: f64) -> (usize, Vec<f64>) {
@@ -232,13 +240,9 @@ fn cell_weights(i: usize, s: f64) -> (usize, Vec<f64>) {
 /// pixel's grey level is the exact share of its area that the walls cover, so 224 px is the
 /// reference bitmap and smaller sizes are the same picture at their scale. Cached per size.
 fn background(width: usize, height: usize) -> Arc<Vec<u8>> {
-    static CACHE: OnceLock<Mutex<HashMap<(usize, usize), Arc<Vec<u8>>>>> = OnceLock::new();
+    static CACHE: OnceLock<Mutex<BackgroundCache>> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
-    if let Some(bg) = cache
-        .lock()
-        .expect("background cache")
-        .get(&(width, height))
-    {
+    if let Some(bg) = cache.lock().expect("background cache").get(&(width, height)) {
         return bg.clone();
     }
     let (sx, sy) = (WORLD as f64 / width as f64, WORLD as f64 / height as f64);
@@ -255,9 +259,7 @@ fn background(width: usize, height: usize) -> Arc<Vec<u8>> {
                     }
                 }
             }
-            let v = (255.0 * (1.0 - covered / (sx * sy)))
-                .round()
-                .clamp(0.0, 255.0) as u8;
+            let v = (255.0 * (1.0 - covered / (sx * sy))).round().clamp(0.0, 255.0) as u8;
             data[(i * width + j) * 3..][..3].fill(v);
         }
     }
@@ -283,9 +285,7 @@ fn render(agent: [f32; 2], img: &mut RgbImage) {
     let cx = |j: usize| (j as f32 + 0.5) * sx - 0.5;
     let cy = |i: usize| (i as f32 + 0.5) * sy - 0.5;
     let inv = 1.0 / (2.0 * AGENT_RADIUS * AGENT_RADIUS);
-    let nearest = |p: f32, s: f32, n: usize| {
-        (((p + 0.5) / s - 0.5).round().clamp(0.0, (n - 1) as f32)) as usize
-    };
+    let nearest = |p: f32, s: f32, n: usize| (((p + 0.5) / s - 0.5).round().clamp(0.0, (n - 1) as f32)) as usize;
     let (nj, ni) = (nearest(agent[0], sx, w), nearest(agent[1], sy, h));
     let peak = (-((cx(nj) - agent[0]).powi(2) + (cy(ni) - agent[1]).powi(2)) * inv).exp();
     let reach = 6.0 * AGENT_RADIUS;
@@ -338,11 +338,7 @@ impl TwoRoomExpert {
         };
         let d = [waypoint[0] - agent[0], waypoint[1] - agent[1]];
         let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        if n > 1e-8 {
-            [d[0] / n, d[1] / n]
-        } else {
-            [0.0, 0.0]
-        }
+        if n > 1e-8 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] }
     }
 }
 

@@ -66,10 +66,7 @@ fn reset_rejects_the_wall_band_for_the_agent_only() {
     for seed in 0..3000 {
         env.reset(seed);
         let (a, t) = (env.agent(), env.target());
-        assert!(
-            !TwoRoom::in_wall_band(a[0]),
-            "seed {seed}: agent {a:?} in band"
-        );
+        assert!(!TwoRoom::in_wall_band(a[0]), "seed {seed}: agent {a:?} in band");
         for v in a.iter().chain(t.iter()) {
             assert!((RESET_MIN..=RESET_MAX).contains(v));
         }
@@ -106,12 +103,7 @@ fn reddest(img: &RgbImage) -> (usize, usize) {
 #[test]
 fn brightest_red_pixel_is_at_the_agent_at_every_size() {
     let mut env = TwoRoom::new();
-    for &(x, y) in &[
-        (50.0f32, 150.0f32),
-        (160.3, 30.7),
-        (112.0, 49.0),
-        (23.0, 200.0),
-    ] {
+    for &(x, y) in &[(50.0f32, 150.0f32), (160.3, 30.7), (112.0, 49.0), (23.0, 200.0)] {
         env.set_state(&[x, y]).unwrap();
         for &size in &[224usize, 96, 64, 32] {
             let img = env.render(size, size);
@@ -168,10 +160,7 @@ fn smaller_sizes_are_the_same_picture_scaled() {
     assert_eq!(img.pixel(3, 40), [0, 0, 0]);
     // A non-square request draws the same world.
     let wide = env.render(64, 32);
-    assert_eq!(
-        (wide.width, wide.height, wide.data.len()),
-        (64, 32, 64 * 32 * 3)
-    );
+    assert_eq!((wide.width, wide.height, wide.data.len()), (64, 32, 64 * 32 * 3));
     assert_eq!(wide.pixel(31, 20), [0, 0, 0]);
 }
 
