@@ -1,0 +1,208 @@
+//! The cross-entropy method exactly as LeWM's solver (SPEC §5): Gaussian sampling in
+//! z-scored action-block space, candidate 0 = the current mean, elite mean and unbiased std,
+//! no momentum, no clipping; the final mean is the plan.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// CEM budget and shape; the defaults are the paper's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CemConfig {
+    /// Candidates per iteration.
+    pub samples: usize,
+    pub iterations: usize,
+    /// Lowest-cost candidates that set the next mean and std.
+    pub elites: usize,
+    /// Action blocks per plan (H).
+    pub horizon: usize,
+    /// Initial standard deviation of every coordinate (initial mean is 0).
+    pub init_std: f32,
+}
+
+impl Default for CemConfig {
+    fn default() -> Self {
+        CemConfig {
+            samples: 300,
+            iterations: 30,
+            elites: 30,
+            horizon: 5,
+            init_std: 1.0,
+        }
+    }
+}
+
+/// The outcome of one solve.
+#[derive(Debug, Clone)]
+pub struct CemResult {
+    /// The final mean, `[horizon, block_dim]`, z-scored.
+    pub plan: Vec<f32>,
+    /// The lowest cost seen in each iteration.
+    pub best_cost: Vec<f32>,
+}
+
+/// Elite statistics: per-coordinate mean and unbiased standard deviation of the rows of
+/// `cands` (each `dim` long) selected by `elite`.
+pub fn elite_stats(cands: &[f32], dim: usize, elite: &[usize]) -> (Vec<f32>, Vec<f32>) {
+    let k = elite.len() as f64;
+    let mut mean = vec![0f64; dim];
+    for &e in elite {
+        for (m, v) in mean.iter_mut().zip(&cands[e * dim..(e + 1) * dim]) {
+            *m += *v as f64;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= k);
+    let mut var = vec![0f64; dim];
+    for &e in elite {
+        for ((s, v), m) in var.iter_mut().zip(&cands[e * dim..(e + 1) * dim]).zip(&mean) {
+            *s += (*v as f64 - m).powi(2);
+        }
+    }
+    let denom = (k - 1.0).max(1.0);
+    (
+        mean.iter().map(|m| *m as f32).collect(),
+        var.iter().map(|s| (s / denom).sqrt() as f32).collect(),
+    )
+}
+
+/// Indices of the `k` lowest costs (ties by index; NaN counts as +inf).
+pub fn lowest(costs: &[f32], k: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..costs.len()).collect();
+    let key = |i: &usize| if costs[*i].is_nan() { f32::INFINITY } else { costs[*i] };
+    idx.sort_by(|a, b| key(a).total_cmp(&key(b)).then(a.cmp(b)));
+    idx.truncate(k);
+    idx
+}
+
+/// Minimises `cost` over `[horizon, block_dim]` action plans. `cost` receives all
+/// candidates of an iteration at once, `[samples, horizon, block_dim]` flattened, and returns
+/// one cost per candidate (a batched call, as the world model wants it).
+pub fn solve(
+    cfg: &CemConfig,
+    block_dim: usize,
+    seed: u64,
+    mut cost: impl FnMut(&[f32], usize) -> Vec<f32>,
+) -> CemResult {
+    assert!(
+        cfg.samples >= 1 && cfg.elites >= 1 && cfg.elites <= cfg.samples,
+        "invalid CEM budget"
+    );
+    let dim = cfg.horizon * block_dim;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut mean = vec![0f32; dim];
+    let mut std = vec![cfg.init_std; dim];
+    let mut cands = vec![0f32; cfg.samples * dim];
+    let mut best_cost = Vec::with_capacity(cfg.iterations);
+    for _ in 0..cfg.iterations {
+        for (i, c) in cands.chunks_exact_mut(dim).enumerate() {
+            if i == 0 {
+                c.copy_from_slice(&mean);
+                continue;
+            }
+            for ((v, m), s) in c.iter_mut().zip(&mean).zip(&std) {
+                let n: f32 = StandardNormal.sample(&mut rng);
+                *v = m + s * n;
+            }
+        }
+        let costs = cost(&cands, cfg.samples);
+        assert_eq!(
+            costs.len(),
+            cfg.samples,
+            "cost function returned the wrong number of costs"
+        );
+        let elite = lowest(&costs, cfg.elites);
+        best_cost.push(costs[elite[0]]);
+        (mean, std) = elite_stats(&cands, dim, &elite);
+    }
+    CemResult { plan: mean, best_cost }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quadratic(target: &[f32]) -> impl FnMut(&[f32], usize) -> Vec<f32> + '_ {
+        move |c, n| {
+            let d = target.len();
+            (0..n)
+                .map(|i| {
+                    c[i * d..(i + 1) * d]
+                        .iter()
+                        .zip(target)
+                        .map(|(x, t)| (x - t).powi(2))
+                        .sum()
+                })
+                .collect()
+        }
+    }
+
+    #[test]
+    fn minimises_a_quadratic_to_its_optimum() {
+        let target: Vec<f32> = (0..20).map(|i| (i as f32 * 0.37).sin() * 1.5).collect();
+        let r = solve(&CemConfig::default(), 4, 1, quadratic(&target));
+        let err: f32 = r
+            .plan
+            .iter()
+            .zip(&target)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(err < 0.05, "max error {err}");
+        assert!(r.best_cost.last().unwrap() < &1e-2);
+        assert!(
+            r.best_cost.windows(2).all(|w| w[1] <= w[0] + 1e-6),
+            "candidate 0 keeps the mean: best never worsens much"
+        );
+    }
+
+    #[test]
+    fn same_seed_same_plan_other_seed_other_plan() {
+        let target = vec![0.5f32; 10];
+        let cfg = CemConfig {
+            iterations: 3,
+            ..Default::default()
+        };
+        let a = solve(&cfg, 2, 7, quadratic(&target)).plan;
+        let b = solve(&cfg, 2, 7, quadratic(&target)).plan;
+        let c = solve(&cfg, 2, 8, quadratic(&target)).plan;
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn candidate_zero_is_the_current_mean() {
+        let cfg = CemConfig {
+            samples: 10,
+            iterations: 4,
+            elites: 3,
+            horizon: 2,
+            init_std: 1.0,
+        };
+        let mut means: Vec<Vec<f32>> = Vec::new();
+        let mut firsts: Vec<Vec<f32>> = Vec::new();
+        let r = solve(&cfg, 3, 0, |c, n| {
+            firsts.push(c[..6].to_vec());
+            let costs: Vec<f32> = (0..n)
+                .map(|i| c[i * 6..(i + 1) * 6].iter().map(|v| v * v).sum())
+                .collect();
+            let e = lowest(&costs, 3);
+            means.push(elite_stats(c, 6, &e).0);
+            costs
+        });
+        assert_eq!(firsts[0], vec![0.0; 6]);
+        for it in 1..4 {
+            assert_eq!(firsts[it], means[it - 1], "iteration {it}");
+        }
+        assert_eq!(r.plan, means[3]);
+    }
+
+    #[test]
+    fn elite_statistics_on_a_hand_made_case() {
+        // Rows: [1, 10], [3, 10], [5, 40], [100, 100]; elites 0, 1, 2.
+        let c = [1.0, 10.0, 3.0, 10.0, 5.0, 40.0, 100.0, 100.0];
+        let (m, s) = elite_stats(&c, 2, &[0, 1, 2]);
+        assert_eq!(m, vec![3.0, 20.0]);
+        assert_eq!(s, vec![2.0, 300f32.sqrt()]); // unbiased: var = (4+0+4)/2, (100+100+400)/2
+        assert_eq!(lowest(&[3.0, f32::NAN, 1.0, 2.0, 1.0], 3), vec![2, 4, 3]);
+    }
+}

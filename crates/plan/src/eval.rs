@@ -1,0 +1,217 @@
+//! LeWM's evaluation protocol (SPEC §5) with the do-nothing and random baselines on the
+//! same start/goal pairs, and the timing of the paper's efficiency table.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use fastlewm_data::{Dataset, EvalPair, eval_pairs};
+use fastlewm_env::{Env, make_env};
+
+use crate::mpc::{PlanTiming, Planner, run_episode};
+use crate::{PlanError, PlanningModel};
+
+/// Protocol settings; the defaults are LeWM's.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalConfig {
+    pub episodes: usize,
+    /// Seed of the start-row draw.
+    pub seed: u64,
+    /// Env steps per episode.
+    pub budget: usize,
+    /// Seed of CEM's sampling (episode i uses `plan_seed + 1000 i + replan`).
+    pub plan_seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            episodes: 50,
+            seed: 42,
+            budget: 50,
+            plan_seed: 0,
+        }
+    }
+}
+
+/// One evaluated start/goal pair.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    pub start_row: usize,
+    pub goal_row: usize,
+    pub success: bool,
+    pub steps_used: usize,
+    pub noop_success: bool,
+    pub random_success: bool,
+}
+
+/// Planning time as the paper's efficiency table reports it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TimingReport {
+    /// Total dynamics time (action encoding + latent prediction) over the eval, seconds.
+    pub dynamics_s: f64,
+    /// Total CEM solve time (adds image encoding, costs, sampling, data handling), seconds.
+    pub cem_s: f64,
+    pub plans: usize,
+    pub dynamics_per_plan_s: f64,
+    pub cem_per_plan_s: f64,
+    pub model_calls_per_candidate: usize,
+}
+
+/// Everything `fastlewm eval` writes.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub env: String,
+    pub model: String,
+    pub variant: String,
+    pub beta: f32,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub noop_success_rate: f64,
+    pub random_success_rate: f64,
+    pub timing: TimingReport,
+    pub per_episode: Vec<EpisodeRecord>,
+}
+
+/// Sets `env` to the pair's start state with the goal row's state as goal.
+fn prepare(env: &mut dyn Env, ds: &Dataset, pair: EvalPair) -> Result<(), PlanError> {
+    env.reset(0);
+    env.set_state(&ds.state(pair.start))?;
+    env.set_goal_state(&ds.state(pair.goal))?;
+    Ok(())
+}
+
+/// Runs a fixed policy for the budget; success if the test holds after any step.
+fn run_baseline(
+    env: &mut dyn Env,
+    goal: &[f32],
+    budget: usize,
+    mut act: impl FnMut() -> Vec<f32>,
+) -> Result<bool, PlanError> {
+    for _ in 0..budget {
+        env.step(&act())?;
+        if env.is_success(&env.state(), goal) {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// The do-nothing and random policies on one pair.
+pub fn baselines(ds: &Dataset, pair: EvalPair, budget: usize, seed: u64) -> Result<(bool, bool), PlanError> {
+    let mut env = make_env(&ds.meta.env)?;
+    let goal = ds.state(pair.goal);
+    let a = env.action_dim();
+    prepare(env.as_mut(), ds, pair)?;
+    let noop = run_baseline(env.as_mut(), &goal, budget, || vec![0.0; a])?;
+    prepare(env.as_mut(), ds, pair)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let random = run_baseline(env.as_mut(), &goal, budget, || {
+        (0..a).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+    })?;
+    Ok((noop, random))
+}
+
+/// Per-episode progress: (episodes done, successes so far, seconds of the last plan).
+pub type Progress<'a> = &'a mut dyn FnMut(usize, usize, f64);
+
+/// Evaluates `model` with the protocol on `ds` (its env, its start/goal rule).
+pub fn evaluate(
+    model: &mut dyn PlanningModel,
+    names: (&str, &str),
+    planner: &Planner,
+    ds: &Dataset,
+    cfg: &EvalConfig,
+    progress: Progress,
+    mut on_frame: impl FnMut(usize, &[u8], &[u8]),
+) -> Result<EvalReport, PlanError> {
+    if model.image_size() != ds.image_size() {
+        return Err(PlanError::Mismatch(format!(
+            "{}: frames are {} px but the model encodes {} px",
+            ds.dir.display(),
+            ds.image_size(),
+            model.image_size()
+        )));
+    }
+    let pairs = eval_pairs(ds, cfg.episodes, cfg.seed)?;
+    let mut env = make_env(&ds.meta.env)?;
+    let mut timing = PlanTiming::default();
+    let mut records = Vec::with_capacity(pairs.len());
+    for (i, &pair) in pairs.iter().enumerate() {
+        prepare(env.as_mut(), ds, pair)?;
+        let goal_frame = ds.frame(pair.goal);
+        let goal_state = ds.state(pair.goal);
+        let out = run_episode(
+            model,
+            planner,
+            env.as_mut(),
+            goal_frame,
+            &goal_state,
+            cfg.budget,
+            cfg.plan_seed.wrapping_add(1000 * i as u64),
+            |f| on_frame(i, f, goal_frame),
+        )?;
+        timing.add(&out.timing);
+        let (noop, random) = baselines(ds, pair, cfg.budget, cfg.plan_seed ^ (0xba5e_0000 + i as u64))?;
+        records.push(EpisodeRecord {
+            start_row: pair.start,
+            goal_row: pair.goal,
+            success: out.success,
+            steps_used: out.steps,
+            noop_success: noop,
+            random_success: random,
+        });
+        let successes = records.iter().filter(|r| r.success).count();
+        let last_plan = out.timing.total.as_secs_f64() / out.timing.plans.max(1) as f64;
+        progress(i + 1, successes, last_plan);
+    }
+    let n = records.len();
+    let rate = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count() as f64 / n as f64;
+    let plans = timing.plans.max(1) as f64;
+    Ok(EvalReport {
+        env: ds.meta.env.clone(),
+        model: names.0.to_string(),
+        variant: names.1.to_string(),
+        beta: planner.beta,
+        episodes: n,
+        successes: records.iter().filter(|r| r.success).count(),
+        success_rate: rate(|r| r.success),
+        noop_success_rate: rate(|r| r.noop_success),
+        random_success_rate: rate(|r| r.random_success),
+        timing: TimingReport {
+            dynamics_s: timing.dynamics.as_secs_f64(),
+            cem_s: timing.total.as_secs_f64(),
+            plans: timing.plans,
+            dynamics_per_plan_s: timing.dynamics.as_secs_f64() / plans,
+            cem_per_plan_s: timing.total.as_secs_f64() / plans,
+            model_calls_per_candidate: model.model_calls_per_candidate(planner.cem.horizon),
+        },
+        per_episode: records,
+    })
+}
+
+/// A Markdown table of several reports (one row per report).
+pub fn markdown_table(reports: &[EvalReport]) -> String {
+    let mut s = String::from(
+        "| env | model | variant | beta | success | do-nothing | random | calls/cand | dynamics/plan (s) | CEM/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in reports {
+        s += &format!(
+            "| {} | {} | {} | {} | {}/{} ({:.0}%) | {:.0}% | {:.0}% | {} | {:.3} | {:.3} |\n",
+            r.env,
+            r.model,
+            r.variant,
+            r.beta,
+            r.successes,
+            r.episodes,
+            100.0 * r.success_rate,
+            100.0 * r.noop_success_rate,
+            100.0 * r.random_success_rate,
+            r.timing.model_calls_per_candidate,
+            r.timing.dynamics_per_plan_s,
+            r.timing.cem_per_plan_s
+        );
+    }
+    s
+}

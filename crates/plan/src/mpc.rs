@@ -1,0 +1,158 @@
+//! Model-predictive control: plan with CEM from the current frame, execute the whole plan
+//! (receding horizon = all 5 blocks, 25 env steps), replan, until success or budget.
+
+use std::time::{Duration, Instant};
+
+use fastlewm_data::ActionStats;
+use fastlewm_env::Env;
+
+use crate::cem::{CemConfig, solve};
+use crate::cost::{DynamicsTimer, plan_costs};
+use crate::{PlanError, PlanningModel};
+
+/// Accumulated planning time, split as in the paper's efficiency table.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct PlanTiming {
+    /// Action encoding + latent prediction inside the cost evaluations.
+    pub dynamics: Duration,
+    /// The whole solve: image encoding, sampling, dynamics, costs, data handling.
+    pub total: Duration,
+    pub plans: usize,
+}
+
+impl PlanTiming {
+    pub fn add(&mut self, other: &PlanTiming) {
+        self.dynamics += other.dynamics;
+        self.total += other.total;
+        self.plans += other.plans;
+    }
+}
+
+/// CEM over z-scored action blocks plus what it takes to turn a plan into env actions.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    pub cem: CemConfig,
+    /// Self-consistency weight (0 = terminal cost only).
+    pub beta: f32,
+    pub frameskip: usize,
+    pub stats: ActionStats,
+}
+
+impl Planner {
+    pub fn action_dim(&self) -> usize {
+        self.stats.dim()
+    }
+
+    /// Plans from `frame` (`[S, S, 3]`) toward the goal latent; returns the plan's primitive
+    /// actions in env units (`horizon * frameskip` of them) and the time it took.
+    pub fn plan(
+        &self,
+        model: &mut dyn PlanningModel,
+        frame: &[u8],
+        goal: &[f32],
+        seed: u64,
+    ) -> Result<(Vec<Vec<f32>>, PlanTiming), PlanError> {
+        let a = self.action_dim();
+        let block = self.frameskip * a;
+        if model.block_dim() != block {
+            return Err(PlanError::Mismatch(format!(
+                "model takes action blocks of {} values, the planner makes {block} ({} x {a})",
+                model.block_dim(),
+                self.frameskip
+            )));
+        }
+        let t0 = Instant::now();
+        let z0 = model.encode(frame, 1);
+        let mut timer = DynamicsTimer::default();
+        let mut failure = None;
+        let horizon = self.cem.horizon;
+        let result = solve(&self.cem, block, seed, |cands, n| {
+            match plan_costs(model, &z0, goal, cands, n, horizon, self.beta, &mut timer) {
+                Ok(c) => c,
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    vec![f32::INFINITY; n]
+                }
+            }
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let actions = result
+            .plan
+            .chunks_exact(a)
+            .map(|z| {
+                let mut raw = z.to_vec();
+                self.stats.denormalise(&mut raw);
+                raw
+            })
+            .collect();
+        Ok((
+            actions,
+            PlanTiming {
+                dynamics: timer.total,
+                total: t0.elapsed(),
+                plans: 1,
+            },
+        ))
+    }
+}
+
+/// How one MPC episode went.
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeOutcome {
+    pub success: bool,
+    /// Env steps executed (stops at the first success).
+    pub steps: usize,
+    pub timing: PlanTiming,
+}
+
+/// Runs MPC in `env` (already set to the start state and goal) for at most `budget` env
+/// steps; success if the env's test against `goal_state` holds after any step. `on_frame`
+/// sees every rendered frame (for videos).
+pub fn run_episode(
+    model: &mut dyn PlanningModel,
+    planner: &Planner,
+    env: &mut dyn Env,
+    goal_frame: &[u8],
+    goal_state: &[f32],
+    budget: usize,
+    seed: u64,
+    mut on_frame: impl FnMut(&[u8]),
+) -> Result<EpisodeOutcome, PlanError> {
+    let s = model.image_size();
+    let mut timing = PlanTiming::default();
+    let t0 = Instant::now();
+    let goal = model.encode(goal_frame, 1);
+    timing.total += t0.elapsed();
+    let mut steps = 0;
+    let mut replan = 0u64;
+    while steps < budget {
+        let frame = env.render(s, s);
+        on_frame(&frame.data);
+        let (actions, t) = planner.plan(model, &frame.data, &goal, seed.wrapping_add(replan))?;
+        timing.add(&t);
+        replan += 1;
+        for a in actions {
+            if steps == budget {
+                break;
+            }
+            env.step(&a)?;
+            steps += 1;
+            if env.is_success(&env.state(), goal_state) {
+                on_frame(&env.render(s, s).data);
+                return Ok(EpisodeOutcome {
+                    success: true,
+                    steps,
+                    timing,
+                });
+            }
+        }
+    }
+    on_frame(&env.render(s, s).data);
+    Ok(EpisodeOutcome {
+        success: false,
+        steps,
+        timing,
+    })
+}

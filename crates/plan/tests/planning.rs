@@ -1,0 +1,188 @@
+//! The planner, costs and protocol driven by an exact analytic Two-Room model: its latent
+//! is the agent position read off the frame, its dynamics the env's own step rule. With a
+//! perfect model the planner must solve the protocol's pairs far above the do-nothing rate.
+
+use fastlewm_data::{ActionStats, CollectConfig, Dataset, collect};
+use fastlewm_env::two_room::{TwoRoom, WORLD};
+use fastlewm_plan::cost::DynamicsTimer;
+use fastlewm_plan::cost::plan_costs;
+use fastlewm_plan::*;
+
+struct ExactTwoRoom {
+    stats: ActionStats,
+    size: usize,
+    /// Added to every predicted latent once per `predict` call (0 = consistent).
+    bias: f32,
+}
+
+impl PlanningModel for ExactTwoRoom {
+    fn latent_dim(&self) -> usize {
+        2
+    }
+    fn block_dim(&self) -> usize {
+        10
+    }
+    fn image_size(&self) -> usize {
+        self.size
+    }
+    fn model_calls_per_candidate(&self, blocks: usize) -> usize {
+        blocks
+    }
+    /// Red-weighted centroid of the frame, in world px.
+    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {
+        let s = self.size;
+        let scale = WORLD / s as f32;
+        let mut out = Vec::new();
+        for f in frames.chunks_exact(s * s * 3).take(n) {
+            let (mut wx, mut wy, mut w) = (0f32, 0f32, 0f32);
+            for i in 0..s {
+                for j in 0..s {
+                    let p = &f[(i * s + j) * 3..][..3];
+                    let red = (p[0] as f32 - p[1] as f32).max(0.0);
+                    let red = red * red;
+                    wx += red * ((j as f32 + 0.5) * scale - 0.5);
+                    wy += red * ((i as f32 + 0.5) * scale - 0.5);
+                    w += red;
+                }
+            }
+            out.extend([wx / w, wy / w]);
+        }
+        out
+    }
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(batch * nblocks * 2);
+        for b in 0..batch {
+            let mut p = if z.len() == 2 {
+                [z[0], z[1]]
+            } else {
+                [z[2 * b], z[2 * b + 1]]
+            };
+            for k in 0..nblocks {
+                for j in 0..5 {
+                    let mut a = blocks[(b * nblocks + k) * 10 + 2 * j..][..2].to_vec();
+                    self.stats.denormalise(&mut a);
+                    p = TwoRoom::next_position(p, [a[0], a[1]]);
+                }
+                out.extend([p[0] + self.bias, p[1] + self.bias]);
+            }
+        }
+        out
+    }
+}
+
+fn dataset(dir: &std::path::Path) -> Dataset {
+    let cfg = CollectConfig {
+        env: "two-room".into(),
+        policy: "expert".into(),
+        episodes: 60,
+        image_size: 64,
+        seed: 3,
+        max_steps: None,
+        out: dir.join("ds"),
+        overwrite: false,
+    };
+    collect(&cfg, |_, _| {}).unwrap();
+    Dataset::open(&dir.join("ds")).unwrap()
+}
+
+#[test]
+fn a_perfect_model_solves_the_protocol_far_above_do_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = dataset(tmp.path());
+    let stats = ds.action_stats().unwrap();
+    let mut model = ExactTwoRoom {
+        stats: stats.clone(),
+        size: 64,
+        bias: 0.0,
+    };
+    let planner = Planner {
+        cem: CemConfig {
+            samples: 100,
+            iterations: 10,
+            elites: 10,
+            ..Default::default()
+        },
+        beta: 0.0,
+        frameskip: 5,
+        stats,
+    };
+    let cfg = EvalConfig {
+        episodes: 20,
+        ..Default::default()
+    };
+    let mut calls = 0;
+    let report = evaluate(
+        &mut model,
+        ("exact", "full"),
+        &planner,
+        &ds,
+        &cfg,
+        &mut |_, _, _| calls += 1,
+        |_, _, _| {},
+    )
+    .unwrap();
+    assert_eq!(calls, 20);
+    assert_eq!(report.episodes, 20);
+    eprintln!(
+        "exact model: {} / 20, noop {}",
+        report.successes, report.noop_success_rate
+    );
+    assert!(report.success_rate >= 0.8, "success {}", report.success_rate);
+    assert!(report.success_rate > report.noop_success_rate + 0.3);
+    assert!(report.timing.plans >= 20 && report.timing.cem_s >= report.timing.dynamics_s);
+    for r in &report.per_episode {
+        assert_eq!(r.goal_row, r.start_row + 25);
+        assert!(r.steps_used <= 50);
+        if !r.success {
+            assert_eq!(r.steps_used, 50);
+        }
+    }
+    let json = serde_json::to_value(&report).unwrap();
+    for key in [
+        "env",
+        "model",
+        "variant",
+        "episodes",
+        "successes",
+        "success_rate",
+        "noop_success_rate",
+        "random_success_rate",
+        "timing",
+        "per_episode",
+    ] {
+        assert!(json.get(key).is_some(), "{key}");
+    }
+    assert!(markdown_table(&[report]).contains("| two-room | exact | full |"));
+}
+
+#[test]
+fn self_consistency_is_zero_for_a_consistent_model_and_positive_otherwise() {
+    let stats = ActionStats {
+        mean: vec![0.0, 0.0],
+        std: vec![1.0, 1.0],
+    };
+    let cands: Vec<f32> = (0..3 * 50).map(|i| ((i * 7919) % 13) as f32 / 6.0 - 1.0).collect();
+    let z0 = [60.0, 150.0];
+    let goal = [80.0, 140.0];
+    let mut t = DynamicsTimer::default();
+    let mut exact = ExactTwoRoom {
+        stats: stats.clone(),
+        size: 64,
+        bias: 0.0,
+    };
+    let plain = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 0.0, &mut t).unwrap();
+    let sc = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 1.0, &mut t).unwrap();
+    assert_eq!(plain, sc);
+    let mut drifting = ExactTwoRoom {
+        stats,
+        size: 64,
+        bias: 0.5,
+    };
+    let plain = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 0.0, &mut t).unwrap();
+    let sc = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &mut t).unwrap();
+    for (p, s) in plain.iter().zip(&sc) {
+        // ztilde_H carries the bias twice, zhat_H once: the term is ||(0.5, 0.5)||^2 = 0.5.
+        assert!((s - p - 0.5).abs() < 1e-3, "{s} vs {p}");
+    }
+    assert_eq!(t.calls, 6);
+}
