@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use fastlewm_data::{Dataset, EvalPair, eval_pairs};
 use fastlewm_env::{Env, make_env};
 
-use crate::mpc::{PlanTiming, Planner, run_episode};
+use crate::mpc::{Goal, PlanTiming, Planner, run_episode};
 use crate::{PlanError, PlanningModel};
 
 /// Protocol settings; the defaults are LeWM's.
@@ -146,8 +146,10 @@ pub fn evaluate(
             model,
             planner,
             env.as_mut(),
-            goal_frame,
-            &goal_state,
+            Goal {
+                frame: goal_frame,
+                state: &goal_state,
+            },
             cfg.budget,
             cfg.plan_seed.wrapping_add(1000 * i as u64),
             |f| on_frame(i, f, goal_frame),

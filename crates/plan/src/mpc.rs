@@ -107,15 +107,22 @@ pub struct EpisodeOutcome {
     pub timing: PlanTiming,
 }
 
+/// The goal of an episode: its image (what the model sees) and its state (what the env's
+/// success test compares against).
+#[derive(Debug, Clone, Copy)]
+pub struct Goal<'a> {
+    pub frame: &'a [u8],
+    pub state: &'a [f32],
+}
+
 /// Runs MPC in `env` (already set to the start state and goal) for at most `budget` env
-/// steps; success if the env's test against `goal_state` holds after any step. `on_frame`
+/// steps; success if the env's test against the goal state holds after any step. `on_frame`
 /// sees every rendered frame (for videos).
 pub fn run_episode(
     model: &mut dyn PlanningModel,
     planner: &Planner,
     env: &mut dyn Env,
-    goal_frame: &[u8],
-    goal_state: &[f32],
+    target: Goal<'_>,
     budget: usize,
     seed: u64,
     mut on_frame: impl FnMut(&[u8]),
@@ -123,7 +130,7 @@ pub fn run_episode(
     let s = model.image_size();
     let mut timing = PlanTiming::default();
     let t0 = Instant::now();
-    let goal = model.encode(goal_frame, 1);
+    let goal = model.encode(target.frame, 1);
     timing.total += t0.elapsed();
     let mut steps = 0;
     let mut replan = 0u64;
@@ -139,7 +146,7 @@ pub fn run_episode(
             }
             env.step(&a)?;
             steps += 1;
-            if env.is_success(&env.state(), goal_state) {
+            if env.is_success(&env.state(), target.state) {
                 on_frame(&env.render(s, s).data);
                 return Ok(EpisodeOutcome {
                     success: true,
