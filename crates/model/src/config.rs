@@ -252,26 +252,26 @@ impl ModelConfig {
             _ => {}
         }
         let e = &self.encoder;
-        if e.patch_size == 0 || e.image_size % e.patch_size != 0 {
+        if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {
             return bad(format!(
                 "encoder.image_size {} is not a multiple of encoder.patch_size {}",
                 e.image_size, e.patch_size
             ));
         }
-        if e.heads == 0 || e.width % e.heads != 0 {
+        if e.heads == 0 || !e.width.is_multiple_of(e.heads) {
             return bad(format!(
                 "encoder.width {} is not divisible by encoder.heads {}",
                 e.width, e.heads
             ));
         }
         let f = &self.fast;
-        if f.prefix_heads == 0 || self.latent_dim % f.prefix_heads != 0 {
+        if f.prefix_heads == 0 || !self.latent_dim.is_multiple_of(f.prefix_heads) {
             return bad(format!(
                 "latent_dim {} is not divisible by fast.prefix_heads {}",
                 self.latent_dim, f.prefix_heads
             ));
         }
-        if self.latent_dim % 2 != 0 {
+        if !self.latent_dim.is_multiple_of(2) {
             return bad("latent_dim must be even (sinusoidal positions)".into());
         }
         if self.action_dim == 0 || self.frameskip == 0 {

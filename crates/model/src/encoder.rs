@@ -91,7 +91,7 @@ mod tests {
         let dev = Device::flex();
         let bytes: Vec<u8> = vec![0, 128, 255];
         let frames = Tensor::<4, Int>::from_data(TensorData::new(bytes, [1, 1, 1, 3]), &dev);
-        let got: Vec<f32> = normalize_frames(frames).into_data().to_vec().unwrap();
+        let got: Vec<f32> = normalize_frames(frames).into_data().try_into_vec::<f32>().unwrap();
         let want = [
             (0.0 - 0.485) / 0.229,
             (128.0 / 255.0 - 0.456) / 0.224,
@@ -120,7 +120,7 @@ mod tests {
             .flat_map(|y| (0..4).flat_map(move |x| (0..3).map(move |ch| (100 * y + 10 * x + ch) as f32)))
             .collect();
         let img = Tensor::<4>::from_data(TensorData::new(vals, [1, 4, 4, 3]), &dev);
-        let rows: Vec<f32> = vit.patchify(img).into_data().to_vec().unwrap();
+        let rows: Vec<f32> = vit.patchify(img).into_data().try_into_vec::<f32>().unwrap();
         // Patch 1 = top-right (y 0..2, x 2..4); its first entries are channel 0 at (0,2),(0,3),(1,2).
         assert_eq!(rows[12..15], [20.0, 30.0, 120.0]);
         // channel 1 block starts after 4 channel-0 values

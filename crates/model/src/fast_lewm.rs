@@ -11,8 +11,7 @@ use burn::tensor::activation::silu;
 use crate::action::ActionEmbedder;
 use crate::config::{ModelConfig, Variant};
 use crate::layers::{
-    AttentionShape, Mlp, TransformerBlock, layer_norm_plain, modulate, sinusoidal_positions,
-    zero_linear,
+    AttentionShape, Mlp, TransformerBlock, layer_norm_plain, modulate, sinusoidal_positions, zero_linear,
 };
 
 /// Epsilon of the parameter-free LayerNorm in the parallel predictor (as in LeWM's blocks).
@@ -141,8 +140,7 @@ impl FastLewmDynamics {
     pub fn new(c: &ModelConfig, device: &Device) -> Self {
         let d = c.latent_dim;
         Self {
-            state_token: (c.variant != Variant::NoStateToken)
-                .then(|| StateToken::new(d, c.fast.state_hidden, device)),
+            state_token: (c.variant != Variant::NoStateToken).then(|| StateToken::new(d, c.fast.state_hidden, device)),
             action_encoder: ActionEmbedder::new(&c.action_embedder, c.action_block_dim(), d, device),
             prefix_encoder: PrefixTransformer::new(c, device),
             predictor: ParallelPredictor::new(c, device),
@@ -162,9 +160,7 @@ impl FastLewmDynamics {
                 let tokens = Tensor::cat(vec![state, actions], 1) + positions;
                 self.prefix_encoder.forward(tokens).narrow(1, 1, h)
             }
-            None => self
-                .prefix_encoder
-                .forward(actions + positions.narrow(1, 1, h)),
+            None => self.prefix_encoder.forward(actions + positions.narrow(1, 1, h)),
         }
     }
 
@@ -195,15 +191,18 @@ mod tests {
         // Replace the zero-initialised modulation heads so the predictor depends on the prefixes.
         for block in &mut m.predictor.blocks {
             let [i, o] = block.mod_fc2.weight.dims();
-            block.mod_fc2.weight =
-                Param::from_tensor(Tensor::random([i, o], Distribution::Normal(0.0, 0.05), dev));
+            block.mod_fc2.weight = Param::from_tensor(Tensor::random([i, o], Distribution::Normal(0.0, 0.05), dev));
         }
         m
     }
 
     fn inputs(c: &ModelConfig, dev: &Device) -> (Tensor<2>, Tensor<3>) {
         let z = Tensor::random([3, c.latent_dim], Distribution::Normal(0.0, 1.0), dev);
-        let a = Tensor::random([3, c.horizon, c.action_block_dim()], Distribution::Normal(0.0, 1.0), dev);
+        let a = Tensor::random(
+            [3, c.horizon, c.action_block_dim()],
+            Distribution::Normal(0.0, 1.0),
+            dev,
+        );
         (z, a)
     }
 

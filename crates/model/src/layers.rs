@@ -74,9 +74,7 @@ impl SelfAttention {
     pub fn new(s: AttentionShape, device: &Device) -> Self {
         let inner = s.heads * s.head_dim;
         Self {
-            qkv: LinearConfig::new(s.width, 3 * inner)
-                .with_bias(s.qkv_bias)
-                .init(device),
+            qkv: LinearConfig::new(s.width, 3 * inner).with_bias(s.qkv_bias).init(device),
             out: LinearConfig::new(inner, s.width).init(device),
             attn_dropout: DropoutConfig::new(s.dropout).init(),
             heads: s.heads,
@@ -96,9 +94,8 @@ impl SelfAttention {
             .into_iter()
             .map(|p| p.reshape([b, t, h, hd]).swap_dims(1, 2));
         let (q, k, v) = (qkv.next().unwrap(), qkv.next().unwrap(), qkv.next().unwrap());
-        let dropout_active = self.attn_dropout.prob > 0.0
-            && self.attn_dropout.training.is_enabled()
-            && q.device().is_autodiff();
+        let dropout_active =
+            self.attn_dropout.prob > 0.0 && self.attn_dropout.training.is_enabled() && q.device().is_autodiff();
         let context = if dropout_active {
             // The fused kernel has no dropout; spell attention out when it must drop weights.
             let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
@@ -118,8 +115,7 @@ impl SelfAttention {
             };
             attention(q, k, v, None, None, options)
         };
-        self.out
-            .forward(context.swap_dims(1, 2).reshape([b, t, h * hd]))
+        self.out.forward(context.swap_dims(1, 2).reshape([b, t, h * hd]))
     }
 }
 
@@ -160,13 +156,9 @@ pub struct TransformerBlock {
 impl TransformerBlock {
     pub fn new(attn: AttentionShape, mlp_dim: usize, eps: f64, device: &Device) -> Self {
         Self {
-            norm1: LayerNormConfig::new(attn.width)
-                .with_epsilon(eps)
-                .init(device),
+            norm1: LayerNormConfig::new(attn.width).with_epsilon(eps).init(device),
             attn: SelfAttention::new(attn, device),
-            norm2: LayerNormConfig::new(attn.width)
-                .with_epsilon(eps)
-                .init(device),
+            norm2: LayerNormConfig::new(attn.width).with_epsilon(eps).init(device),
             mlp: Mlp::new(attn.width, mlp_dim, attn.dropout, device),
             dropout: DropoutConfig::new(attn.dropout).init(),
         }
@@ -186,7 +178,7 @@ mod tests {
     fn plain_layer_norm_standardises_rows() {
         let dev = Device::flex();
         let x = Tensor::<2>::from_floats([[1.0, 2.0, 3.0, 6.0]], &dev);
-        let y: Vec<f32> = layer_norm_plain(x, 1e-6).into_data().to_vec().unwrap();
+        let y: Vec<f32> = layer_norm_plain(x, 1e-6).into_data().try_into_vec::<f32>().unwrap();
         let mean = y.iter().sum::<f32>() / 4.0;
         let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / 4.0;
         assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-4, "{y:?}");
@@ -195,7 +187,10 @@ mod tests {
     #[test]
     fn sinusoidal_table_matches_formula() {
         let dev = Device::flex();
-        let t: Vec<f32> = sinusoidal_positions(3, 4, &dev).into_data().to_vec().unwrap();
+        let t: Vec<f32> = sinusoidal_positions(3, 4, &dev)
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         // pos 2: channels (sin 2, cos 2, sin 2/100, cos 2/100)
         let want = [2f64.sin(), 2f64.cos(), 0.02f64.sin(), 0.02f64.cos()];
         for (got, want) in t[8..].iter().zip(want) {

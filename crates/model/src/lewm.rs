@@ -10,9 +10,7 @@ use burn::tensor::activation::silu;
 
 use crate::action::ActionEmbedder;
 use crate::config::ModelConfig;
-use crate::layers::{
-    AttentionShape, Mlp, SelfAttention, layer_norm_plain, learned, modulate, zero_linear,
-};
+use crate::layers::{AttentionShape, Mlp, SelfAttention, layer_norm_plain, learned, modulate, zero_linear};
 use crate::projector::Projector;
 
 /// Epsilon of the parameter-free LayerNorm the modulation is applied to.
@@ -78,9 +76,7 @@ impl LewmPredictor {
     pub fn new(c: &ModelConfig, device: &Device) -> Self {
         Self {
             pos_embed: learned([1, c.history, c.latent_dim], device),
-            blocks: (0..c.lewm.depth)
-                .map(|_| ConditionalBlock::new(c, device))
-                .collect(),
+            blocks: (0..c.lewm.depth).map(|_| ConditionalBlock::new(c, device)).collect(),
             norm: LayerNormConfig::new(c.latent_dim).init(device),
         }
     }
@@ -120,8 +116,7 @@ impl LewmDynamics {
     /// -> [B, T, D], token i predicting the latent that follows pair i.
     pub fn forward(&self, latents: Tensor<3>, action_blocks: Tensor<3>) -> Tensor<3> {
         let actions = self.action_encoder.forward(action_blocks);
-        self.pred_proj
-            .forward_tokens(self.predictor.forward(latents, actions))
+        self.pred_proj.forward_tokens(self.predictor.forward(latents, actions))
     }
 
     /// Autoregressive rollout. `context` [B, n, D] holds the known latents; `action_blocks`
@@ -130,7 +125,10 @@ impl LewmDynamics {
     pub fn rollout(&self, context: Tensor<3>, action_blocks: Tensor<3>) -> Tensor<3> {
         let n = context.dims()[1];
         let m = action_blocks.dims()[1];
-        assert!(m >= n && n >= 1, "rollout needs n >= 1 latents and m >= n action blocks");
+        assert!(
+            m >= n && n >= 1,
+            "rollout needs n >= 1 latents and m >= n action blocks"
+        );
         let actions = self.action_encoder.forward(action_blocks);
         let mut latents = context;
         for len in n..=m {
@@ -180,8 +178,7 @@ mod tests {
         // Break AdaLN-zero so the tests below see real conditioning.
         for block in &mut dyn_.predictor.blocks {
             let [i, o] = block.adaln.weight.dims();
-            block.adaln.weight =
-                Param::from_tensor(Tensor::random([i, o], Distribution::Normal(0.0, 0.05), dev));
+            block.adaln.weight = Param::from_tensor(Tensor::random([i, o], Distribution::Normal(0.0, 0.05), dev));
         }
         dyn_
     }
@@ -203,7 +200,9 @@ mod tests {
         assert!(diff < 1e-5, "oldest pair changed the rollout by {diff}");
         // And the oldest kept pair does matter.
         let kept = context.narrow(1, 1, 3);
-        let poked = Tensor::cat(vec![kept.clone().narrow(1, 0, 1) + 1.0, kept.narrow(1, 1, 2)], 1);
+        // (A random change: a constant shift would vanish in the LayerNorms.)
+        let poke = normal([b, 1, d], &dev);
+        let poked = Tensor::cat(vec![poke, kept.narrow(1, 1, 2)], 1);
         let moved = dynamics.rollout(poked, blocks.narrow(1, 1, 5));
         assert!((full - moved).abs().max().into_scalar::<f32>() > 1e-4);
     }

@@ -1,1 +1,27 @@
-//! World models (filled by the model issue).
+//! fastlewm-model: the JEPA world models of SPEC §2 on burn.
+//!
+//! Reading order: `config` (sizes and presets) -> `layers` (attention, MLP, blocks) ->
+//! `encoder` + `projector` (pixels -> latent) -> `action` (action blocks -> tokens) -> `lewm`
+//! (autoregressive baseline) -> `fast_lewm` (action-prefix encoder + parallel predictor) ->
+//! `sigreg` (anti-collapse regulariser) -> `world_model` (the interface trainers and planners
+//! use) -> `params` (parameter counting and gradient walks).
+
+pub mod action;
+pub mod config;
+pub mod encoder;
+pub mod error;
+pub mod fast_lewm;
+pub mod layers;
+pub mod lewm;
+pub mod params;
+pub mod projector;
+pub mod sigreg;
+pub mod world_model;
+
+#[cfg(test)]
+mod world_model_tests;
+
+pub use config::{ModelConfig, ModelKind, PRESETS, Variant};
+pub use error::ModelError;
+pub use params::ParameterCounts;
+pub use world_model::{Dynamics, LossOutput, WorldModel};

@@ -31,8 +31,7 @@ impl Projector {
 
     /// rows [N, d_in] -> [N, d_out]; batch statistics are taken over all N rows.
     pub fn forward(&self, rows: Tensor<2>) -> Tensor<2> {
-        self.fc2
-            .forward(gelu(self.norm.forward(self.fc1.forward(rows))))
+        self.fc2.forward(gelu(self.norm.forward(self.fc1.forward(rows))))
     }
 
     /// [B, T, d_in] -> [B, T, d_out], flattening B*T into the BatchNorm's rows.

@@ -115,7 +115,7 @@ mod tests {
     fn projections_have_unit_columns() {
         let dev = Device::flex();
         let a = random_projections(16, 32, &dev);
-        let norms: Vec<f32> = a.powi_scalar(2).sum_dim(0).into_data().to_vec().unwrap();
+        let norms: Vec<f32> = a.powi_scalar(2).sum_dim(0).into_data().try_into_vec::<f32>().unwrap();
         assert!(norms.iter().all(|n| (n - 1.0).abs() < 1e-5));
     }
 

@@ -1,0 +1,264 @@
+//! Whole-model tests: exact parameter counts, gradient flow through every parameter and through
+//! both loss branches, the planner interface, checkpoints.
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::{Distribution, TensorData};
+
+use crate::config::{ModelConfig, ModelKind, Variant};
+use crate::params::trainable_parameters;
+use crate::sigreg::random_projections;
+use crate::world_model::WorldModel;
+
+/// A model small enough for a gradient test in well under a second.
+fn micro(kind: ModelKind, variant: Variant) -> ModelConfig {
+    let mut c = ModelConfig::preset("tiny", kind, 2)
+        .unwrap()
+        .with_variant(variant)
+        .unwrap();
+    c.latent_dim = 32;
+    c.projector_hidden = 48;
+    c.sigreg_projections = 64;
+    c.encoder.image_size = 16;
+    c.encoder.patch_size = 8;
+    c.encoder.width = 24;
+    c.encoder.depth = 1;
+    c.encoder.heads = 2;
+    c.encoder.mlp_dim = 48;
+    c.action_embedder.hidden = 24;
+    c.lewm.depth = 2;
+    c.lewm.heads = 2;
+    c.lewm.head_dim = 8;
+    c.lewm.mlp_dim = 48;
+    c.fast.state_hidden = 24;
+    c.fast.prefix_depth = 2;
+    c.fast.prefix_heads = 4;
+    c.fast.prefix_mlp_dim = 48;
+    c.fast.predictor_depth = 2;
+    c.fast.modulation_hidden = 24;
+    c.fast.predictor_mlp_dim = 48;
+    c.validate().unwrap();
+    c
+}
+
+fn all_micro_configs() -> Vec<ModelConfig> {
+    vec![
+        micro(ModelKind::Lewm, Variant::Full),
+        micro(ModelKind::Lewm, Variant::LongAction),
+        micro(ModelKind::FastLewm, Variant::Full),
+        micro(ModelKind::FastLewm, Variant::TerminalOnly),
+        micro(ModelKind::FastLewm, Variant::NoStateToken),
+    ]
+}
+
+/// A batch of random clips shaped for `c`: frames [B, T, S, S, 3] uint8, blocks [B, T, block].
+fn clips(c: &ModelConfig, b: usize, seed: u64, dev: &Device) -> (Tensor<5, Int>, Tensor<3>) {
+    let t = c.clip_frames();
+    let s = c.encoder.image_size;
+    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let bytes: Vec<u8> = (0..b * t * s * s * 3)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 56) as u8
+        })
+        .collect();
+    let frames = Tensor::<5, Int>::from_data(TensorData::new(bytes, [b, t, s, s, 3]), dev);
+    let blocks = Tensor::random([b, t, c.action_block_dim()], Distribution::Normal(0.0, 1.0), dev);
+    (frames, blocks)
+}
+
+#[test]
+fn lewm_paper_parameter_count_is_exact() {
+    let dev = Device::flex();
+    let c = ModelConfig::preset("paper", ModelKind::Lewm, 2).unwrap();
+    let counts = WorldModel::new(&c, &dev).unwrap().parameter_counts();
+    assert_eq!(counts.get("encoder"), Some(5_501_376));
+    assert_eq!(counts.get("projector"), Some(792_768));
+    assert_eq!(counts.get("pred_proj"), Some(792_768));
+    assert_eq!(counts.get("action_encoder"), Some(156_206));
+    assert_eq!(counts.get("predictor"), Some(10_791_360));
+    assert_eq!(counts.total, 18_034_478, "\n{counts}");
+}
+
+#[test]
+fn fast_lewm_paper_parameter_count() {
+    // Derived by hand from SPEC §2.4 (see PRESETS.md for the arithmetic).
+    let dev = Device::flex();
+    let c = ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap();
+    let counts = WorldModel::new(&c, &dev).unwrap().parameter_counts();
+    assert_eq!(counts.get("state_token"), Some(295_872));
+    assert_eq!(counts.get("action_encoder"), Some(156_206));
+    assert_eq!(counts.get("prefix_encoder"), Some(1_334_976));
+    assert_eq!(counts.get("predictor"), Some(8_279_040));
+    assert_eq!(counts.total, 16_360_238, "\n{counts}");
+    let no_state = c.with_variant(Variant::NoStateToken).unwrap();
+    let counts = WorldModel::new(&no_state, &dev).unwrap().parameter_counts();
+    assert_eq!(counts.get("state_token"), None);
+    assert_eq!(counts.total, 16_360_238 - 295_872);
+}
+
+/// Paths of parameters whose gradient is missing or zero.
+fn dead_parameters(model: &WorldModel, c: &ModelConfig, seed: u64, dev: &Device) -> Vec<String> {
+    let (frames, blocks) = clips(c, 6, seed, dev);
+    let loss = model.loss(frames, blocks).unwrap();
+    let grads = loss.total.backward();
+    trainable_parameters(model, Some(&grads))
+        .into_iter()
+        .filter(|p| !p.grad_abs_sum.is_some_and(|g| g > 0.0))
+        .map(|p| p.path)
+        .collect()
+}
+
+#[test]
+fn every_parameter_gets_a_gradient_once_the_gates_open() {
+    let dev = Device::flex().autodiff();
+    for c in all_micro_configs() {
+        dev.seed(11);
+        let mut model = WorldModel::new(&c, &dev).unwrap();
+        // At init the zero-initialised gates block the branches they gate, but the gates
+        // themselves (and the encoder) must learn.
+        let dead = dead_parameters(&model, &c, 1, &dev);
+        assert!(
+            !dead.is_empty(),
+            "{:?}: AdaLN-zero should silence some branches",
+            c.variant
+        );
+        assert!(
+            dead.iter()
+                .all(|p| p.starts_with("dynamics.") && !p.contains("adaln") && !p.contains("mod_fc2")),
+            "{:?}: unexpected dead parameters at init: {dead:?}",
+            c.variant
+        );
+        // One optimiser step opens the gates; then nothing may be left without a gradient.
+        let (frames, blocks) = clips(&c, 6, 2, &dev);
+        let grads = model.loss(frames, blocks).unwrap().total.backward();
+        let grads = GradientsParams::from_grads(grads, &model);
+        let mut opt = AdamWConfig::new().init();
+        model = opt.step(1e-3, model, grads);
+        let dead = dead_parameters(&model, &c, 3, &dev);
+        assert!(
+            dead.is_empty(),
+            "{:?} {:?}: no gradient for {dead:?}",
+            c.kind,
+            c.variant
+        );
+    }
+}
+
+#[test]
+fn gradient_reaches_latents_through_prediction_and_target_branches() {
+    // Latent 0 is only an input of the dynamics, the last latent only a target: both must get
+    // a gradient from the prediction loss alone, so the encoder learns through both branches.
+    let dev = Device::flex().autodiff();
+    for c in all_micro_configs() {
+        dev.seed(12);
+        let model = WorldModel::new(&c, &dev).unwrap();
+        let t = c.clip_frames();
+        let latents = Tensor::<3>::random([4, t, c.latent_dim], Distribution::Normal(0.0, 1.0), &dev).require_grad();
+        let blocks = Tensor::random([4, t, c.action_block_dim()], Distribution::Normal(0.0, 1.0), &dev);
+        let grads = model.prediction_loss(latents.clone(), blocks).unwrap().backward();
+        let g = latents.grad(&grads).expect("latent gradient");
+        let per_step: Vec<f32> = g.abs().sum_dim(2).sum_dim(0).into_data().try_into_vec::<f32>().unwrap();
+        assert!(
+            per_step[0] > 0.0,
+            "{:?}: no gradient through the prediction branch",
+            c.variant
+        );
+        assert!(per_step[t - 1] > 0.0, "{:?}: target branch detached", c.variant);
+        if c.variant == Variant::TerminalOnly {
+            // Intermediate targets are not in the terminal-only loss.
+            assert!(per_step[1..t - 1].iter().all(|v| *v == 0.0), "{per_step:?}");
+        }
+    }
+}
+
+#[test]
+fn predict_gives_every_prefix_latent_for_each_model() {
+    let dev = Device::flex();
+    for c in all_micro_configs() {
+        dev.seed(13);
+        let model = WorldModel::new(&c, &dev).unwrap();
+        let (frames, _) = clips(&c, 3, 4, &dev);
+        let s = c.encoder.image_size;
+        let z = model.encode(frames.narrow(1, 0, 1).reshape([3, s, s, 3])).unwrap();
+        assert_eq!(z.dims(), [3, c.latent_dim]);
+        // The planner always hands over H blocks of 5 primitive actions.
+        let plan = Tensor::random(
+            [3, c.horizon, c.frameskip * c.action_dim],
+            Distribution::Normal(0.0, 1.0),
+            &dev,
+        );
+        let out = model.predict(z.clone(), plan.clone()).unwrap();
+        assert_eq!(out.dims(), [3, c.predicted_steps(), c.latent_dim], "{:?}", c.variant);
+        if c.variant == Variant::LongAction {
+            let joined = plan.reshape([3, 1, c.action_block_dim()]);
+            let direct = model.predict(z.clone(), joined).unwrap();
+            assert_eq!((out - direct).abs().max().into_scalar::<f32>(), 0.0);
+        }
+        let wrong = Tensor::zeros([3, c.horizon, 3], &dev);
+        assert!(model.predict(z, wrong).is_err());
+    }
+}
+
+#[test]
+fn bad_frame_shapes_are_errors() {
+    let dev = Device::flex();
+    let c = micro(ModelKind::FastLewm, Variant::Full);
+    let model = WorldModel::new(&c, &dev).unwrap();
+    let frames = Tensor::<4, Int>::zeros([2, 8, 8, 3], &dev);
+    let err = model.encode(frames).unwrap_err().to_string();
+    assert!(err.contains("frames"), "{err}");
+}
+
+#[test]
+fn checkpoint_round_trip_gives_identical_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let train_dev = Device::flex().autodiff();
+    for c in [
+        micro(ModelKind::Lewm, Variant::Full),
+        micro(ModelKind::FastLewm, Variant::Full),
+    ] {
+        train_dev.seed(14);
+        let model = WorldModel::new(&c, &train_dev).unwrap();
+        // A training forward moves the BatchNorm running statistics off their initial values.
+        let (frames, blocks) = clips(&c, 4, 5, &train_dev);
+        let proj = random_projections(c.latent_dim, c.sigreg_projections, &train_dev);
+        let _ = model.loss_with_projections(frames, blocks, proj).unwrap();
+        let model = model.valid();
+        let path = dir.path().join("model.safetensors");
+        model.save(&path).unwrap();
+
+        let dev = Device::flex();
+        dev.seed(99);
+        let loaded = WorldModel::load(&c, &path, &dev).unwrap();
+        let (frames, blocks) = clips(&c, 3, 6, &dev);
+        let s = c.encoder.image_size;
+        let first = frames.narrow(1, 0, 1).reshape([3, s, s, 3]);
+        let plan = blocks.narrow(1, 0, c.predicted_steps().min(c.clip_frames() - 1));
+        let (za, zb) = (model.encode(first.clone()).unwrap(), loaded.encode(first).unwrap());
+        assert_eq!((za.clone() - zb.clone()).abs().max().into_scalar::<f32>(), 0.0);
+        let pa = model.predict(za, plan.clone()).unwrap();
+        let pb = loaded.predict(zb, plan).unwrap();
+        assert_eq!((pa - pb).abs().max().into_scalar::<f32>(), 0.0);
+
+        // A fresh model of the same architecture differs (the test can fail).
+        let fresh = WorldModel::new(&c, &dev).unwrap();
+        let (frames, _) = clips(&c, 3, 6, &dev);
+        let first = frames.narrow(1, 0, 1).reshape([3, s, s, 3]);
+        let diff = (fresh.encode(first.clone()).unwrap() - loaded.encode(first).unwrap())
+            .abs()
+            .max();
+        assert!(diff.into_scalar::<f32>() > 0.0);
+    }
+    // A checkpoint of another architecture is refused with the file's name.
+    let path = dir.path().join("model.safetensors");
+    let other = micro(ModelKind::Lewm, Variant::Full);
+    let err = WorldModel::load(&other, &path, &Device::flex())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+    let missing = WorldModel::load(&other, &dir.path().join("nope.safetensors"), &Device::flex());
+    assert!(missing.is_err());
+}
