@@ -13,6 +13,12 @@ use crate::layers::{AttentionShape, TransformerBlock, learned};
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
+/// Raw dataset pixels (uint8, channels last) as the integer tensor the encoder takes, e.g.
+/// `frames_tensor(bytes, [n, h, w, 3], &device)` or `[b, t, h, w, 3]` for training clips.
+pub fn frames_tensor<const D: usize>(pixels: Vec<u8>, shape: [usize; D], device: &Device) -> Tensor<D, Int> {
+    Tensor::from_data(burn::tensor::TensorData::new(pixels, shape), device)
+}
+
 /// uint8 frames [N, H, W, 3] (channels last, as stored) -> normalised float, same layout.
 pub fn normalize_frames(frames: Tensor<4, Int>) -> Tensor<4> {
     let device = frames.device();
@@ -90,7 +96,7 @@ mod tests {
     fn normalisation_is_imagenet() {
         let dev = Device::flex();
         let bytes: Vec<u8> = vec![0, 128, 255];
-        let frames = Tensor::<4, Int>::from_data(TensorData::new(bytes, [1, 1, 1, 3]), &dev);
+        let frames = frames_tensor(bytes, [1, 1, 1, 3], &dev);
         let got: Vec<f32> = normalize_frames(frames).into_data().try_into_vec::<f32>().unwrap();
         let want = [
             (0.0 - 0.485) / 0.229,

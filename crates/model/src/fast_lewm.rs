@@ -3,6 +3,11 @@
 //! of z_t by each prefix to give all H future latents in one pass, with no recurrence. There is
 //! no output projection: the predictor is a residual update of z_t, so a fresh model (AdaLN-zero)
 //! predicts "nothing moves".
+//!
+//! Choices where SPEC §2.4 is silent: action tokens use LeWM's embedder structure; the prefix
+//! blocks' qkv has a bias and their LayerNorms eps 1e-5; dropout 0.1 acts on the attention
+//! weights, the attention output and inside the MLP (after GELU and after the second linear), as
+//! in LeWM's blocks; the predictor's parameter-free LayerNorm uses eps 1e-6.
 
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;

@@ -22,6 +22,7 @@ pub mod world_model;
 mod world_model_tests;
 
 pub use config::{ModelConfig, ModelKind, PRESETS, Variant};
+pub use encoder::frames_tensor;
 pub use error::ModelError;
 pub use params::ParameterCounts;
 pub use world_model::{Dynamics, LossOutput, WorldModel};
