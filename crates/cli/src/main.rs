@@ -1,6 +1,7 @@
 //! `fastlewm`: collect datasets, train and evaluate LeWM / Fast-LeWM world models.
 
 mod commands;
+mod engine;
 mod progress;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +24,12 @@ enum Command {
     /// Inspect a dataset.
     #[command(subcommand)]
     Dataset(commands::dataset::Command),
+    /// Train a world model (LeWM, Fast-LeWM or an ablation) on a dataset.
+    Train(commands::train::Args),
+    /// Plan with a trained run on a dataset's start/goal pairs (LeWM's protocol).
+    Eval(commands::eval::Args),
+    /// Parameter counts per module, as JSON.
+    ModelInfo(commands::model_info::Args),
     /// Benchmarks (environment step + render throughput).
     #[command(subcommand)]
     Bench(commands::bench::Command),
@@ -34,6 +41,9 @@ fn main() {
         Command::Collect(a) => commands::collect::run(a),
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Bench(c) => commands::bench::run(c),
+        Command::Train(a) => commands::train::run(a),
+        Command::Eval(a) => commands::eval::run(a),
+        Command::ModelInfo(a) => commands::model_info::run(a),
     };
     if let Err(e) = result {
         // One line, whole cause chain: "error: <file>: <problem>".

@@ -1,3 +1,6 @@
 pub mod bench;
 pub mod collect;
 pub mod dataset;
+pub mod eval;
+pub mod model_info;
+pub mod train;

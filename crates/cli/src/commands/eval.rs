@@ -1,0 +1,99 @@
+use std::path::{Path, PathBuf};
+
+use fastlewm_data::Dataset;
+use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
+
+use crate::engine::BurnEngine;
+use crate::progress::bar;
+
+#[derive(clap::Args, Clone)]
+pub struct Args {
+    /// Run directory (from `fastlewm train`).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Dataset whose rows give the start/goal pairs.
+    #[arg(long)]
+    pub data: PathBuf,
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Self-consistency weight (the paper uses 1 for "+ self-consistency").
+    #[arg(long, default_value_t = 0.0)]
+    pub beta: f32,
+    /// Seed of the start-row draw.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Env steps per episode.
+    #[arg(long, default_value_t = 50)]
+    pub budget: usize,
+    #[arg(long, default_value_t = 300)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 30)]
+    pub iterations: usize,
+    #[arg(long, default_value_t = 30)]
+    pub elites: usize,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Evaluates a run with the protocol; shared by `eval` and `demo`.
+pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
+    let ds = Dataset::open(&a.data)?;
+    let mut engine = BurnEngine::load(&a.run)?;
+    anyhow::ensure!(
+        engine.run.env == ds.meta.env,
+        "{}: dataset is {} but the run was trained on {}",
+        a.data.display(),
+        ds.meta.env,
+        engine.run.env
+    );
+    let planner = Planner {
+        cem: CemConfig {
+            samples: a.samples,
+            iterations: a.iterations,
+            elites: a.elites,
+            ..Default::default()
+        },
+        beta: a.beta,
+        frameskip: engine.run.model.frameskip,
+        stats: engine.run.action_stats.clone(),
+    };
+    let cfg = EvalConfig {
+        episodes: a.episodes,
+        seed: a.seed,
+        budget: a.budget,
+        plan_seed: 0,
+    };
+    let names = engine.names();
+    let pb = bar(a.episodes as u64, "episodes");
+    pb.set_message(format!("{} {}", names.0, names.1));
+    let mut progress = |done: usize, successes: usize, plan_s: f64| {
+        pb.set_position(done as u64);
+        pb.set_message(format!("{} successes {successes}/{done}, {plan_s:.2} s/plan", names.0));
+    };
+    let report = evaluate(&mut engine, names, &planner, &ds, &cfg, &mut progress, |_, _, _| {})?;
+    pb.finish_and_clear();
+    Ok(report)
+}
+
+/// Writes JSON through a temporary name.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")
+        .map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let report = evaluate_run(&a)?;
+    print!("{}", markdown_table(std::slice::from_ref(&report)));
+    if let Some(out) = &a.out {
+        write_json(out, &report)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,127 @@
+use std::path::PathBuf;
+
+use fastlewm_data::Dataset;
+use fastlewm_model::{ModelConfig, ModelKind, Variant};
+use fastlewm_train::{Observer, StepMetrics, TrainConfig, TrainRequest, ValMetrics, train};
+use indicatif::ProgressBar;
+
+use crate::progress::bar;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Dataset directory (from `fastlewm collect`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// `lewm` or `fast-lewm`.
+    #[arg(long, default_value = "fast-lewm")]
+    pub model: String,
+    /// `full`, `terminal-only`, `no-state-token` (fast-lewm) or `long-action` (lewm).
+    #[arg(long, default_value = "full")]
+    pub variant: String,
+    /// Size preset: `tiny`, `small` (CPU) or `paper`.
+    #[arg(long, default_value = "tiny")]
+    pub preset: String,
+    /// Run directory to create (or continue with --resume).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Passes over the training clips (ignored when --steps is given).
+    #[arg(long, default_value_t = 10)]
+    pub epochs: u64,
+    /// Optimizer steps in total (overrides --epochs).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    #[arg(long, default_value_t = 128)]
+    pub batch_size: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 5e-5)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0.1)]
+    pub val_fraction: f64,
+    #[arg(long, default_value_t = 10)]
+    pub log_every: u64,
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: u64,
+    /// Validate every N steps (default: once per epoch).
+    #[arg(long, default_value_t = 0)]
+    pub val_every: u64,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+/// Draws the training bar: loss, prediction loss, SIGReg, lr, samples/s.
+pub struct BarObserver {
+    pub pb: ProgressBar,
+    pub val: Option<ValMetrics>,
+}
+
+impl Observer for BarObserver {
+    fn start(&mut self, first: u64, total: u64) {
+        self.pb.set_length(total);
+        self.pb.set_position(first);
+    }
+    fn step(&mut self, m: &StepMetrics) {
+        self.pb.set_position(m.step);
+        let val = self.val.map_or(String::new(), |v| format!(" val {:.4}", v.prediction));
+        self.pb.set_message(format!(
+            "loss {:.4} pred {:.4} sigreg {:.3} lr {:.2e} {:.0} samples/s{val}",
+            m.loss, m.prediction, m.sigreg, m.lr, m.samples_per_s
+        ));
+    }
+    fn validation(&mut self, v: &ValMetrics) {
+        self.val = Some(*v);
+    }
+}
+
+/// The model config a `train` invocation asks for.
+pub fn model_config(model: &str, variant: &str, preset: &str, action_dim: usize) -> anyhow::Result<ModelConfig> {
+    let kind: ModelKind = model.parse()?;
+    let variant: Variant = variant.parse()?;
+    Ok(ModelConfig::preset(preset, kind, action_dim)?.with_variant(variant)?)
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let ds = Dataset::open(&a.data)?;
+    let model = model_config(&a.model, &a.variant, &a.preset, ds.action_dim())?;
+    let total = match a.steps {
+        Some(s) => s,
+        None => {
+            let (train_eps, _) = fastlewm_data::split_episodes(ds.episodes(), a.val_fraction, a.seed);
+            let idx = fastlewm_data::ClipIndex::new(&ds, &train_eps, model.clip_frames(), model.block_steps());
+            a.epochs * (idx.len() / a.batch_size).max(1) as u64
+        }
+    };
+    anyhow::ensure!(total > 0, "{}: nothing to train on (0 steps)", a.data.display());
+    let mut train_cfg = TrainConfig::paper_defaults(a.batch_size, total, a.seed);
+    train_cfg.lr = a.lr;
+    train_cfg.val_fraction = a.val_fraction;
+    train_cfg.log_every = a.log_every;
+    train_cfg.checkpoint_every = a.checkpoint_every;
+    train_cfg.val_every = a.val_every;
+    let req = TrainRequest {
+        model,
+        train: train_cfg,
+        resume: a.resume,
+        stop_after: None,
+    };
+    let mut obs = BarObserver {
+        pb: bar(total, "steps"),
+        val: None,
+    };
+    let out = train(&a.out, &ds, &req, &mut obs)?;
+    obs.pb.finish_and_clear();
+    let val = out.val.map_or("n/a".to_string(), |v| format!("{:.5}", v.prediction));
+    println!(
+        "trained {} for {} steps ({} train / {} val clips): loss {:.5}, pred {:.5}, val pred {val}, {:.0} samples/s -> {}",
+        a.model,
+        out.steps,
+        out.train_clips,
+        out.val_clips,
+        out.last.loss,
+        out.last.prediction,
+        out.last.samples_per_s,
+        a.out.display()
+    );
+    Ok(())
+}

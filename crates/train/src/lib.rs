@@ -1,0 +1,16 @@
+//! Training the world models (SPEC §2.6): AdamW with decoupled weight decay, global
+//! grad-norm clipping, per-step warmup + cosine, an episode-level validation split, run
+//! directories with atomic checkpoints, and resume that continues exactly.
+
+mod clip;
+mod error;
+pub mod run;
+pub mod schedule;
+mod trainer;
+
+pub use clip::{clip_global_norm, global_norm};
+pub use error::TrainError;
+pub use run::{RunConfig, RunDir, TrainConfig};
+pub use trainer::{
+    Observer, Silent, StepMetrics, TrainOutcome, TrainRequest, ValMetrics, batch_tensors, cpu_device, train, validate,
+};

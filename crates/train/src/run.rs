@@ -1,0 +1,146 @@
+//! A run directory: everything needed to rebuild, evaluate and resume a trained model.
+//!
+//! ```text
+//! RUN/config.json          model config, env, normaliser stats, training settings
+//! RUN/model.safetensors    latest weights (+ BatchNorm running stats)
+//! RUN/metrics.csv          one row per log step (train) and per epoch (val)
+//! RUN/resume/              model.bpk + optimizer.bpk (parameter ids kept) + state.json
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use fastlewm_data::ActionStats;
+use fastlewm_model::ModelConfig;
+
+use crate::TrainError;
+
+pub const RUN_FORMAT_VERSION: u32 = 1;
+
+/// Training hyperparameters (SPEC §2.6 defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub grad_clip: f64,
+    pub batch_size: usize,
+    /// Optimizer steps of the whole run (fixed at the start, so the schedule is known).
+    pub total_steps: u64,
+    pub seed: u64,
+    /// Share of episodes held out for validation.
+    pub val_fraction: f64,
+    /// At most this many validation batches per evaluation.
+    pub val_batches: usize,
+    pub log_every: u64,
+    pub checkpoint_every: u64,
+    /// Validation every this many steps (an epoch by default).
+    pub val_every: u64,
+}
+
+impl TrainConfig {
+    pub fn paper_defaults(batch_size: usize, total_steps: u64, seed: u64) -> Self {
+        TrainConfig {
+            lr: 5e-5,
+            weight_decay: 1e-3,
+            grad_clip: 1.0,
+            batch_size,
+            total_steps,
+            seed,
+            val_fraction: 0.1,
+            val_batches: 8,
+            log_every: 10,
+            checkpoint_every: 500,
+            val_every: 0,
+        }
+    }
+}
+
+/// `RUN/config.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub format_version: u32,
+    pub model: ModelConfig,
+    pub env: String,
+    pub image_size: usize,
+    pub action_dim: usize,
+    /// Statistics the actions were z-scored with; planning de-normalises with them.
+    pub action_stats: ActionStats,
+    pub dataset: String,
+    pub train: TrainConfig,
+    pub created_by: String,
+}
+
+/// Paths inside a run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    pub fn new(root: &Path) -> Self {
+        RunDir {
+            root: root.to_path_buf(),
+        }
+    }
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+    pub fn weights(&self) -> PathBuf {
+        self.root.join("model.safetensors")
+    }
+    pub fn metrics(&self) -> PathBuf {
+        self.root.join("metrics.csv")
+    }
+    pub fn resume_dir(&self) -> PathBuf {
+        self.root.join("resume")
+    }
+    pub fn resume_model(&self) -> PathBuf {
+        self.resume_dir().join("model.bpk")
+    }
+    pub fn resume_optimizer(&self) -> PathBuf {
+        self.resume_dir().join("optimizer.bpk")
+    }
+    pub fn resume_state(&self) -> PathBuf {
+        self.resume_dir().join("state.json")
+    }
+
+    pub fn read_config(&self) -> Result<RunConfig, TrainError> {
+        let path = self.config();
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::file(&path, e))?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| TrainError::file(&path, format!("not valid JSON: {e}")))?;
+        match value.get("format_version").and_then(|v| v.as_u64()) {
+            Some(v) if v == RUN_FORMAT_VERSION as u64 => {}
+            Some(v) => {
+                return Err(TrainError::file(
+                    &path,
+                    format!("run format version {v}, expected {RUN_FORMAT_VERSION}"),
+                ));
+            }
+            None => return Err(TrainError::file(&path, "no 'format_version': not a fastlewm run")),
+        }
+        serde_json::from_value(value).map_err(|e| TrainError::file(&path, format!("invalid run config: {e}")))
+    }
+
+    pub fn write_config(&self, c: &RunConfig) -> Result<(), TrainError> {
+        write_atomic(
+            &self.config(),
+            serde_json::to_string_pretty(c).expect("config serialises").as_bytes(),
+        )
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| TrainError::file(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| TrainError::file(path, e))
+}
+
+/// `RUN/resume/state.json`: where the run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ResumeState {
+    /// Optimizer steps completed.
+    pub step: u64,
+}

@@ -1,0 +1,381 @@
+//! The training loop: seeded, resumable exactly, checkpointed atomically.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+
+use fastlewm_data::{ActionStats, ClipBatch, ClipIndex, ClipSampler, Dataset, split_episodes};
+use fastlewm_model::{ModelConfig, WorldModel};
+
+use crate::TrainError;
+use crate::clip::clip_global_norm;
+use crate::run::{RUN_FORMAT_VERSION, ResumeState, RunConfig, RunDir, TrainConfig, write_atomic};
+use crate::schedule::learning_rate;
+
+/// What one logged training step reports.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepMetrics {
+    pub step: u64,
+    pub epoch: u64,
+    pub loss: f32,
+    pub prediction: f32,
+    pub sigreg: f32,
+    pub lr: f64,
+    pub grad_norm: f64,
+    pub samples_per_s: f64,
+}
+
+/// Validation losses (model in eval mode: BatchNorm running stats, no dropout).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct ValMetrics {
+    pub step: u64,
+    pub loss: f32,
+    pub prediction: f32,
+    pub sigreg: f32,
+    pub batches: usize,
+}
+
+/// Receives progress; the CLI draws its bar from it.
+pub trait Observer {
+    fn start(&mut self, _first_step: u64, _total_steps: u64) {}
+    fn step(&mut self, _m: &StepMetrics) {}
+    fn validation(&mut self, _v: &ValMetrics) {}
+    fn checkpoint(&mut self, _step: u64) {}
+}
+
+/// An observer that ignores everything.
+pub struct Silent;
+impl Observer for Silent {}
+
+/// What a finished (or stopped) run reports.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    pub steps: u64,
+    pub last: StepMetrics,
+    pub val: Option<ValMetrics>,
+    pub train_clips: usize,
+    pub val_clips: usize,
+}
+
+/// Everything `train` needs.
+#[derive(Debug, Clone)]
+pub struct TrainRequest {
+    pub model: ModelConfig,
+    pub train: TrainConfig,
+    /// Continue the run in `out` from its last checkpoint instead of starting one.
+    pub resume: bool,
+    /// Stop after this many steps of this invocation (the schedule still spans
+    /// `train.total_steps`); used to test interrupted runs.
+    pub stop_after: Option<u64>,
+}
+
+/// The CPU device the trainer uses.
+pub fn cpu_device() -> Device {
+    Device::flex()
+}
+
+/// A per-step seed for the device RNG (dropout, SIGReg projections), so a resumed run draws
+/// exactly what an uninterrupted one would have.
+fn step_seed(seed: u64, step: u64) -> u64 {
+    let mut z = seed ^ step.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z ^ (z >> 27)
+}
+
+/// Frames and action blocks of a clip batch as tensors on `device`.
+pub fn batch_tensors(b: ClipBatch, device: &Device) -> (Tensor<5, Int>, Tensor<3>) {
+    let s = b.image_size;
+    let frames = Tensor::<5, Int>::from_data(TensorData::new(b.frames, [b.batch, b.steps, s, s, 3]), device);
+    let actions = Tensor::<3>::from_data(TensorData::new(b.actions, [b.batch, b.steps, b.block_dim]), device);
+    (frames, actions)
+}
+
+fn check_dataset(ds: &Dataset, model: &ModelConfig) -> Result<(), TrainError> {
+    let meta = ds.dir.join("meta.json");
+    if ds.action_dim() != model.action_dim {
+        return Err(TrainError::file(
+            &meta,
+            format!(
+                "action dim {} does not fit the model's {}",
+                ds.action_dim(),
+                model.action_dim
+            ),
+        ));
+    }
+    if ds.image_size() != model.encoder.image_size {
+        return Err(TrainError::file(
+            &meta,
+            format!(
+                "frames are {} px but the model's encoder takes {} px (preset {})",
+                ds.image_size(),
+                model.encoder.image_size,
+                model.preset
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Creates the run directory (or reopens it for `--resume`) and returns its config and the
+/// step to start from.
+fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfig, u64), TrainError> {
+    let run = RunDir::new(out);
+    if req.resume {
+        let cfg = run.read_config()?;
+        check_dataset(ds, &cfg.model)?;
+        let state_path = run.resume_state();
+        let text = std::fs::read_to_string(&state_path).map_err(|e| TrainError::file(&state_path, e))?;
+        let state: ResumeState =
+            serde_json::from_str(&text).map_err(|e| TrainError::file(&state_path, format!("invalid: {e}")))?;
+        return Ok((cfg, state.step));
+    }
+    check_dataset(ds, &req.model)?;
+    if out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+        return Err(TrainError::file(
+            out,
+            "run directory exists and is not empty (pass --resume to continue it)",
+        ));
+    }
+    std::fs::create_dir_all(out).map_err(|e| TrainError::file(out, e))?;
+    let cfg = RunConfig {
+        format_version: RUN_FORMAT_VERSION,
+        model: req.model.clone(),
+        env: ds.meta.env.clone(),
+        image_size: ds.image_size(),
+        action_dim: ds.action_dim(),
+        action_stats: ds.action_stats()?,
+        dataset: ds.dir.display().to_string(),
+        train: req.train.clone(),
+        created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
+    };
+    run.write_config(&cfg)?;
+    Ok((cfg, 0))
+}
+
+fn optimizer(t: &TrainConfig) -> ModuleOptimizer {
+    // PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8); clipping is global, done by hand.
+    AdamWConfig::new()
+        .with_weight_decay(t.weight_decay as f32)
+        .with_epsilon(1e-8)
+        .init()
+}
+
+/// Writes weights, the resumable state and the step, replacing the previous checkpoint only
+/// once the new one is complete.
+fn checkpoint(run: &RunDir, model: &WorldModel, optim: &ModuleOptimizer, step: u64) -> Result<(), TrainError> {
+    let fresh = run.root.join("resume.tmp");
+    let _ = std::fs::remove_dir_all(&fresh);
+    std::fs::create_dir_all(&fresh).map_err(|e| TrainError::file(&fresh, e))?;
+    model
+        .clone()
+        .save_file(fresh.join("model.bpk"))
+        .map_err(|e| TrainError::file(&fresh.join("model.bpk"), e))?;
+    optim
+        .to_record()
+        .save(fresh.join("optimizer.bpk"))
+        .map_err(|e| TrainError::file(&fresh.join("optimizer.bpk"), e))?;
+    write_atomic(
+        &fresh.join("state.json"),
+        serde_json::to_string(&ResumeState { step }).expect("json").as_bytes(),
+    )?;
+    model.save(&run.weights())?;
+    let old = run.root.join("resume.old");
+    let _ = std::fs::remove_dir_all(&old);
+    if run.resume_dir().exists() {
+        std::fs::rename(run.resume_dir(), &old).map_err(|e| TrainError::file(&run.resume_dir(), e))?;
+    }
+    std::fs::rename(&fresh, run.resume_dir()).map_err(|e| TrainError::file(&run.resume_dir(), e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+/// Mean validation losses over the first `batches` batches of a fixed order.
+pub fn validate(
+    model: &WorldModel,
+    ds: &Dataset,
+    stats: &ActionStats,
+    index: &ClipIndex,
+    cfg: &TrainConfig,
+    device: &Device,
+    step: u64,
+) -> Result<Option<ValMetrics>, TrainError> {
+    if index.is_empty() {
+        return Ok(None);
+    }
+    let eval = model.valid();
+    let mut sampler = ClipSampler::new(index.clone(), cfg.batch_size, cfg.seed ^ 0x7a1);
+    let n = sampler.batches_per_epoch().min(cfg.val_batches.max(1));
+    let mut acc = ValMetrics {
+        step,
+        batches: n,
+        ..Default::default()
+    };
+    for i in 0..n {
+        device.seed(step_seed(cfg.seed ^ 0x7a1, i as u64));
+        let (frames, actions) = batch_tensors(sampler.batch(ds, stats, i as u64), device);
+        let l = eval.loss(frames, actions)?;
+        acc.loss += l.total.into_scalar::<f32>() / n as f32;
+        acc.prediction += l.prediction.into_scalar::<f32>() / n as f32;
+        acc.sigreg += l.sigreg.into_scalar::<f32>() / n as f32;
+    }
+    Ok(Some(acc))
+}
+
+const METRICS_HEADER: &str = "step,epoch,split,loss,pred_loss,sigreg,lr,grad_norm,samples_per_s";
+
+/// Opens `metrics.csv` for appending, keeping only rows up to `keep_until` (resume).
+fn open_metrics(path: &Path, keep_until: u64) -> Result<std::fs::File, TrainError> {
+    let kept: Vec<String> = std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .filter(|l| {
+            l.split(',')
+                .next()
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= keep_until)
+        })
+        .map(str::to_string)
+        .collect();
+    let mut text = String::from(METRICS_HEADER) + "\n";
+    for l in kept {
+        text += &l;
+        text.push('\n');
+    }
+    write_atomic(path, text.as_bytes())?;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| TrainError::file(path, e))
+}
+
+/// Trains (or resumes) a run in `out` on `ds`.
+pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observer) -> Result<TrainOutcome, TrainError> {
+    let (cfg, start) = prepare_run(out, ds, req)?;
+    let run = RunDir::new(out);
+    let t = &cfg.train;
+    let m = &cfg.model;
+    let stats = &cfg.action_stats;
+    let (train_eps, val_eps) = split_episodes(ds.episodes(), t.val_fraction, t.seed);
+    let train_index = ClipIndex::new(ds, &train_eps, m.clip_frames(), m.block_steps());
+    let val_index = ClipIndex::new(ds, &val_eps, m.clip_frames(), m.block_steps());
+    if train_index.is_empty() {
+        return Err(TrainError::file(
+            &ds.dir,
+            format!(
+                "no training clip: episodes must hold {} rows",
+                m.clip_frames() * m.block_steps()
+            ),
+        ));
+    }
+    let mut sampler = ClipSampler::new(train_index.clone(), t.batch_size, t.seed);
+    let per_epoch = sampler.batches_per_epoch() as u64;
+    let val_every = if t.val_every > 0 { t.val_every } else { per_epoch };
+
+    let base = cpu_device();
+    let device = base.clone().autodiff();
+    base.seed(t.seed);
+    let mut model = WorldModel::new(m, &device)?;
+    let mut optim = optimizer(t);
+    if start > 0 {
+        model = model
+            .try_load_file(run.resume_model())
+            .map_err(|e| TrainError::file(&run.resume_model(), e))?;
+        let record =
+            OptimizerRecord::load(run.resume_optimizer()).map_err(|e| TrainError::file(&run.resume_optimizer(), e))?;
+        optim = optim.load_record(record);
+    }
+    let mut metrics = open_metrics(&run.metrics(), start)?;
+    let end = req.stop_after.map_or(t.total_steps, |n| (start + n).min(t.total_steps));
+    obs.start(start, t.total_steps);
+
+    let mut last = StepMetrics::default();
+    let mut last_val = None;
+    let mut window = (Instant::now(), 0usize);
+    let mut last_checkpoint = start;
+    for step in start..end {
+        base.seed(step_seed(t.seed, step));
+        let batch = sampler.batch(ds, stats, step);
+        let b = batch.batch;
+        let (frames, actions) = batch_tensors(batch, &device);
+        let loss = model.loss(frames, actions)?;
+        let total = loss.total.clone().into_scalar::<f32>();
+        if !total.is_finite() {
+            return Err(TrainError::NonFinite {
+                step,
+                value: total,
+                checkpoint: if last_checkpoint > 0 {
+                    format!("{} at step {last_checkpoint}", run.weights().display())
+                } else {
+                    "none yet".into()
+                },
+            });
+        }
+        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        let grad_norm = clip_global_norm(&model, &mut grads, t.grad_clip);
+        let lr = learning_rate(t.lr, step, t.total_steps);
+        model = optim.step(lr, model, grads);
+        window.1 += b;
+
+        let done = step + 1;
+        if done % t.log_every.max(1) == 0 || done == end {
+            last = StepMetrics {
+                step: done,
+                epoch: step / per_epoch,
+                loss: total,
+                prediction: loss.prediction.into_scalar::<f32>(),
+                sigreg: loss.sigreg.into_scalar::<f32>(),
+                lr,
+                grad_norm,
+                samples_per_s: window.1 as f64 / window.0.elapsed().as_secs_f64(),
+            };
+            window = (Instant::now(), 0);
+            writeln!(
+                metrics,
+                "{},{},train,{},{},{},{:e},{},{:.1}",
+                last.step,
+                last.epoch,
+                last.loss,
+                last.prediction,
+                last.sigreg,
+                last.lr,
+                last.grad_norm,
+                last.samples_per_s
+            )
+            .map_err(|e| TrainError::file(&run.metrics(), e))?;
+            obs.step(&last);
+        }
+        if (done % val_every == 0 || done == t.total_steps)
+            && let Some(v) = validate(&model, ds, stats, &val_index, t, &base, done)?
+        {
+            writeln!(
+                metrics,
+                "{},{},val,{},{},{},,,",
+                v.step,
+                step / per_epoch,
+                v.loss,
+                v.prediction,
+                v.sigreg
+            )
+            .map_err(|e| TrainError::file(&run.metrics(), e))?;
+            obs.validation(&v);
+            last_val = Some(v);
+        }
+        if done % t.checkpoint_every.max(1) == 0 || done == end {
+            checkpoint(&run, &model, &optim, done)?;
+            last_checkpoint = done;
+            obs.checkpoint(done);
+        }
+    }
+    Ok(TrainOutcome {
+        steps: end,
+        last,
+        val: last_val,
+        train_clips: train_index.len(),
+        val_clips: val_index.len(),
+    })
+}

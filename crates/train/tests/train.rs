@@ -1,0 +1,222 @@
+//! Real training runs of the `tiny` preset on a small real Two-Room dataset.
+
+use std::path::{Path, PathBuf};
+
+use fastlewm_data::{CollectConfig, Dataset, collect};
+use fastlewm_model::{ModelConfig, ModelKind};
+use fastlewm_train::*;
+
+/// burn-flex reductions depend on how the thread pool splits work, so runs that must agree
+/// bit for bit (resume) do not overlap with other training tests.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn dataset(dir: &Path, episodes: usize, size: usize) -> PathBuf {
+    let out = dir.join(format!("ds{size}"));
+    let cfg = CollectConfig {
+        env: "two-room".into(),
+        policy: "expert".into(),
+        episodes,
+        image_size: size,
+        seed: 11,
+        max_steps: None,
+        out: out.clone(),
+        overwrite: false,
+    };
+    collect(&cfg, |_, _| {}).unwrap();
+    out
+}
+
+fn request(kind: ModelKind, steps: u64, batch: usize, lr: f64) -> TrainRequest {
+    let mut t = TrainConfig::paper_defaults(batch, steps, 5);
+    t.lr = lr;
+    t.log_every = 1;
+    t.checkpoint_every = 1000;
+    t.val_every = 1000;
+    t.val_batches = 4;
+    TrainRequest {
+        model: ModelConfig::preset("tiny", kind, 2).unwrap(),
+        train: t,
+        resume: false,
+        stop_after: None,
+    }
+}
+
+fn metrics(run: &Path) -> Vec<(u64, String, f32)> {
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[2].to_string(), f[3].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn a_few_hundred_tiny_steps_lower_the_validation_loss_for_both_models() {
+    let _guard = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&dataset(tmp.path(), 60, 64)).unwrap();
+    for kind in [ModelKind::FastLewm, ModelKind::Lewm] {
+        let mut req = request(kind, 250, 16, 1e-3);
+        req.train.val_every = 250;
+        // Validation before training: the freshly initialised model, same batches.
+        let run = tmp.path().join(format!("{kind:?}"));
+        let stats = ds.action_stats().unwrap();
+        let (_, val_eps) = fastlewm_data::split_episodes(ds.episodes(), req.train.val_fraction, req.train.seed);
+        let idx = fastlewm_data::ClipIndex::new(&ds, &val_eps, req.model.clip_frames(), req.model.block_steps());
+        let device = cpu_device();
+        device.seed(req.train.seed);
+        let fresh = fastlewm_model::WorldModel::new(&req.model, &device).unwrap();
+        let before = validate(&fresh, &ds, &stats, &idx, &req.train, &device, 0)
+            .unwrap()
+            .unwrap();
+        let out = train(&run, &ds, &req, &mut Silent).unwrap();
+        let after = out.val.unwrap();
+        // The trained dynamics must beat "nothing moves" (zhat = z_t) on validation clips,
+        // in the trained encoder's own latent space; at initialisation they are equal.
+        let trained = fastlewm_model::WorldModel::load(&req.model, &run.join("model.safetensors"), &device).unwrap();
+        let mut sampler = fastlewm_data::ClipSampler::new(idx.clone(), 16, 1);
+        let (mut pred, mut copy) = (0.0, 0.0);
+        for i in 0..4 {
+            let (frames, actions) = batch_tensors(sampler.batch(&ds, &stats, i), &device);
+            let [b, t, h, w, c] = frames.dims();
+            let z = trained
+                .encode(frames.reshape([b * t, h, w, c]))
+                .unwrap()
+                .reshape([b, t, 192]);
+            pred += trained
+                .prediction_loss(z.clone(), actions)
+                .unwrap()
+                .into_scalar::<f32>();
+            let base = match kind {
+                ModelKind::FastLewm => z.clone().narrow(1, 0, 1).repeat_dim(1, t - 1),
+                ModelKind::Lewm => z.clone().narrow(1, 0, t - 1),
+            };
+            copy += (z.narrow(1, 1, t - 1) - base)
+                .powi_scalar(2)
+                .mean()
+                .into_scalar::<f32>();
+        }
+        eprintln!(
+            "{kind:?}: val loss {:.4} -> {:.4}; val prediction {:.5} vs copy-z_t baseline {:.5}",
+            before.loss,
+            after.loss,
+            pred / 4.0,
+            copy / 4.0
+        );
+        assert!(
+            after.loss < 0.9 * before.loss,
+            "{kind:?}: {} -> {}",
+            before.loss,
+            after.loss
+        );
+        assert!(
+            pred < 0.8 * copy,
+            "{kind:?}: prediction {pred} is not clearly below the copy baseline {copy}"
+        );
+        assert!(run.join("model.safetensors").is_file() && run.join("config.json").is_file());
+        let rows = metrics(&run);
+        assert_eq!(rows.iter().filter(|r| r.1 == "train").count(), 250);
+        assert!(rows.iter().any(|r| r.1 == "val"));
+    }
+}
+
+#[test]
+fn resume_continues_exactly() {
+    let _guard = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
+    let mut req = request(ModelKind::FastLewm, 6, 4, 1e-3);
+    // Writing a checkpoint folds BatchNorm's per-thread running statistics together, so both
+    // runs checkpoint at the same steps.
+    req.train.checkpoint_every = 3;
+    let whole = tmp.path().join("whole");
+    train(&whole, &ds, &req, &mut Silent).unwrap();
+    let split = tmp.path().join("split");
+    let first = TrainRequest {
+        stop_after: Some(3),
+        ..req.clone()
+    };
+    assert_eq!(train(&split, &ds, &first, &mut Silent).unwrap().steps, 3);
+    let rest = TrainRequest { resume: true, ..req };
+    assert_eq!(train(&split, &ds, &rest, &mut Silent).unwrap().steps, 6);
+    let (a, b) = (metrics(&whole), metrics(&split));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!((x.0, &x.1), (y.0, &y.1));
+        if x.1 == "train" {
+            assert_eq!(x.2, y.2, "training loss, uninterrupted vs resumed, step {}", x.0);
+        } else {
+            // Validation runs in eval mode on BatchNorm running statistics, which burn keeps
+            // per thread and merges lazily; a reloaded model merges them at another moment.
+            assert!(
+                (x.2 - y.2).abs() < 0.01 * x.2.abs(),
+                "validation loss {} vs {}",
+                x.2,
+                y.2
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds32 = Dataset::open(&dataset(tmp.path(), 4, 32)).unwrap();
+    let req = request(ModelKind::FastLewm, 2, 2, 1e-3);
+    let e = train(&tmp.path().join("r"), &ds32, &req, &mut Silent)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("meta.json") && e.contains("32 px") && e.contains("64 px"),
+        "{e}"
+    );
+
+    let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
+    let run = tmp.path().join("r2");
+    train(&run, &ds, &request(ModelKind::FastLewm, 1, 2, 1e-3), &mut Silent).unwrap();
+    let e = train(&run, &ds, &req, &mut Silent).unwrap_err().to_string();
+    assert!(e.contains("--resume"), "{e}");
+    // Resume of a run whose resumable state is gone.
+    std::fs::remove_dir_all(run.join("resume")).unwrap();
+    let e = train(
+        &run,
+        &ds,
+        &TrainRequest {
+            resume: true,
+            ..req.clone()
+        },
+        &mut Silent,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("state.json"), "{e}");
+    // A corrupt config.
+    std::fs::write(run.join("config.json"), "{").unwrap();
+    let e = train(&run, &ds, &TrainRequest { resume: true, ..req }, &mut Silent)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("config.json") && e.contains("JSON"), "{e}");
+}
+
+#[test]
+fn a_diverging_run_stops_with_the_last_checkpoint_intact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
+    let mut req = request(ModelKind::FastLewm, 100, 4, 1e30);
+    req.train.checkpoint_every = 1;
+    let run = tmp.path().join("boom");
+    let e = train(&run, &ds, &req, &mut Silent).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, TrainError::NonFinite { .. }), "{msg}");
+    assert!(msg.contains("model.safetensors at step"), "{msg}");
+    let state = std::fs::read_to_string(run.join("resume/state.json")).unwrap();
+    assert!(state.contains("\"step\""));
+    assert!(run.join("model.safetensors").is_file());
+}
