@@ -1,0 +1,49 @@
+//! Action-block embedding, Linear(5A -> 10) -> Linear(10 -> hidden) -> SiLU -> Linear(hidden -> D).
+//! The first two linears have nothing between them, so they are merged into one.
+
+use fastlewm_model::action::ActionEmbedder;
+use gemm::Parallelism;
+
+use crate::error::EngineError;
+use crate::gelu::silu_slice;
+use crate::gemm::linear;
+use crate::weights::Dense;
+
+pub struct ActionWeights {
+    /// bottleneck then fc1, merged: [block_dim, hidden].
+    pub first: Dense,
+    pub fc2: Dense,
+}
+
+impl ActionWeights {
+    pub fn new(name: &str, a: &ActionEmbedder) -> Result<Self, EngineError> {
+        let bottleneck = Dense::from_linear(name, &a.bottleneck)?;
+        let fc1 = Dense::from_linear(name, &a.fc1)?;
+        Ok(Self {
+            first: bottleneck.then(&fc1),
+            fc2: Dense::from_linear(name, &a.fc2)?,
+        })
+    }
+
+    pub fn block_dim(&self) -> usize {
+        self.first.d_in
+    }
+
+    /// `rows` blocks -> `rows` action tokens in `out` (`[rows, D]`); `hidden` is scratch of
+    /// `rows * hidden`.
+    pub fn embed(&self, blocks: &[f32], rows: usize, hidden: &mut [f32], out: &mut [f32]) {
+        let h = self.first.d_out;
+        let hidden = &mut hidden[..rows * h];
+        linear(
+            blocks,
+            rows,
+            self.block_dim(),
+            &self.first,
+            hidden,
+            h,
+            Parallelism::None,
+        );
+        silu_slice(hidden);
+        linear(hidden, rows, h, &self.fc2, out, self.fc2.d_out, Parallelism::None);
+    }
+}

@@ -1,0 +1,94 @@
+//! Scaled dot-product attention. The dynamics attend over a handful of tokens per candidate
+//! (at most history or H + 1), so they use a direct loop over the keys of one query; the ViT
+//! attends over all patches of a frame and goes through GEMM per head.
+
+use crate::gemm::product;
+
+/// Most keys one dynamics query may see.
+pub const MAX_KEYS: usize = 32;
+
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..16 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// One query row `q` ([heads * head_dim]) against `n` keys: `kv(j)` gives key j's (k, v) rows
+/// of the same width. Writes the per-head contexts side by side into `ctx`.
+pub fn attend_one<'a>(
+    q: &[f32],
+    heads: usize,
+    head_dim: usize,
+    n: usize,
+    kv: impl Fn(usize) -> (&'a [f32], &'a [f32]),
+    ctx: &mut [f32],
+) {
+    assert!((1..=MAX_KEYS).contains(&n), "attention over {n} keys");
+    let scale = 1.0 / (head_dim as f32).sqrt();
+    ctx.fill(0.0);
+    let mut w = [0f32; MAX_KEYS];
+    for h in 0..heads {
+        let span = h * head_dim..(h + 1) * head_dim;
+        let qh = &q[span.clone()];
+        let mut max = f32::NEG_INFINITY;
+        for (j, wj) in w.iter_mut().enumerate().take(n) {
+            *wj = dot(qh, &kv(j).0[span.clone()]) * scale;
+            max = max.max(*wj);
+        }
+        let mut sum = 0.0;
+        for wj in w.iter_mut().take(n) {
+            *wj = crate::gelu::exp(*wj - max);
+            sum += *wj;
+        }
+        let out = &mut ctx[span.clone()];
+        for (j, wj) in w.iter().enumerate().take(n) {
+            let p = wj / sum;
+            out.iter_mut()
+                .zip(&kv(j).1[span.clone()])
+                .for_each(|(o, v)| *o += p * v);
+        }
+    }
+}
+
+/// Full (non-causal) attention of `t` tokens whose q, k, v sit side by side in `qkv` rows of
+/// width `3 * inner`; writes `ctx` rows of width `inner`. `scores` is scratch of `t * t`.
+pub fn attend_all(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
+    let inner = heads * head_dim;
+    let ld = 3 * inner;
+    let scale = 1.0 / (head_dim as f32).sqrt();
+    for h in 0..heads {
+        let (q, k, v) = (h * head_dim, inner + h * head_dim, 2 * inner + h * head_dim);
+        // scores = Q_h K_h^T: K^T's row index is the feature (stride 1), its column the token.
+        product(t, t, head_dim, scores, t, &qkv[q..], ld, 1, &qkv[k..], 1, ld);
+        for row in scores[..t * t].chunks_exact_mut(t) {
+            let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s * scale));
+            let mut sum = 0.0;
+            for s in row.iter_mut() {
+                *s = crate::gelu::exp(*s * scale - max);
+                sum += *s;
+            }
+            let inv = 1.0 / sum;
+            row.iter_mut().for_each(|s| *s *= inv);
+        }
+        product(
+            t,
+            head_dim,
+            t,
+            &mut ctx[h * head_dim..],
+            inner,
+            scores,
+            t,
+            1,
+            &qkv[v..],
+            ld,
+            1,
+        );
+    }
+}

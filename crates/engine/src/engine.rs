@@ -1,0 +1,207 @@
+//! The engine: weights taken once from a trained burn `WorldModel`, and the two planner verbs.
+//! `predict` splits the candidates into chunks, one rayon task each; every task runs the whole
+//! dynamics for its chunk with its own reused scratch, so the threads never wait on each other
+//! inside a call.
+
+use std::sync::Mutex;
+
+use fastlewm_model::{Dynamics, ModelConfig, ModelKind, Variant, WorldModel};
+use fastlewm_plan::PlanningModel;
+use rayon::prelude::*;
+
+use crate::error::EngineError;
+use crate::fast_lewm::FastLewmWeights;
+use crate::lewm::LewmWeights;
+use crate::scratch::ScratchPool;
+use crate::vit::VitWeights;
+
+/// Candidates per task: enough rows for efficient GEMMs, few enough that a chunk's
+/// activations stay in cache, and a multiple of tasks per thread for balance.
+const TARGET_CHUNK: usize = 24;
+
+enum DynamicsWeights {
+    Lewm(LewmWeights),
+    FastLewm(FastLewmWeights),
+}
+
+/// The state token's keys/values for the last shared anchor (the same z for a whole plan).
+#[derive(Default)]
+struct StateCache {
+    z: Vec<f32>,
+    kv: Vec<f32>,
+}
+
+/// A fused fp32 CPU forward of a world model for planning.
+pub struct Engine {
+    config: ModelConfig,
+    encoder: VitWeights,
+    dynamics: DynamicsWeights,
+    pool: ScratchPool,
+    state_cache: Mutex<StateCache>,
+}
+
+impl Engine {
+    /// Copies (and folds) every weight of `model`. The model must be in eval form: BatchNorm
+    /// running statistics are used, dropout is absent.
+    pub fn from_model(model: &WorldModel) -> Result<Self, EngineError> {
+        let dynamics = match &model.dynamics {
+            Dynamics::Lewm(m) => DynamicsWeights::Lewm(LewmWeights::new(model, m)?),
+            Dynamics::FastLewm(m) => DynamicsWeights::FastLewm(FastLewmWeights::new(model, m)?),
+        };
+        Ok(Self {
+            config: model.config().clone(),
+            encoder: VitWeights::new(model)?,
+            dynamics,
+            pool: ScratchPool::default(),
+            state_cache: Mutex::new(StateCache::default()),
+        })
+    }
+
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Planner block length (frameskip * A).
+    pub fn planner_block_dim(&self) -> usize {
+        self.config.frameskip * self.config.action_dim
+    }
+
+    /// uint8 frames `[n, S, S, 3]` -> latents `[n, D]`.
+    pub fn encode(&self, frames: &[u8], n: usize) -> Result<Vec<f32>, EngineError> {
+        let s = self.config.encoder.image_size;
+        if frames.len() != n * s * s * 3 {
+            return Err(EngineError::Shape {
+                what: "frames",
+                expected: format!("{n} x {s} x {s} x 3 bytes"),
+                got: format!("{} bytes", frames.len()),
+            });
+        }
+        let mut scratch = self.pool.take();
+        let z = self.encoder.encode(frames, n, &mut scratch);
+        self.pool.put(scratch);
+        Ok(z)
+    }
+
+    /// Predicted latents `[batch, P, D]` from anchors `z` (`[1, D]` shared or `[batch, D]`) and
+    /// planner blocks `[batch, nblocks, frameskip * A]`; P = nblocks, or nblocks / 5 for
+    /// Long-Action LeWM (its blocks are regrouped into blocks of 25 primitive actions).
+    pub fn predict(&self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, EngineError> {
+        let d = self.config.latent_dim;
+        let pb = self.planner_block_dim();
+        let mb = self.config.action_block_dim();
+        if z.len() != d && z.len() != batch * d {
+            return Err(EngineError::Shape {
+                what: "z",
+                expected: format!("[1, {d}] or [{batch}, {d}]"),
+                got: format!("{} values", z.len()),
+            });
+        }
+        if blocks.len() != batch * nblocks * pb || !(nblocks * pb).is_multiple_of(mb) || nblocks * pb < mb {
+            return Err(EngineError::Shape {
+                what: "action blocks",
+                expected: format!("[{batch}, nblocks, {pb}] with nblocks * {pb} a multiple of {mb}"),
+                got: format!("{} values for nblocks {nblocks}", blocks.len()),
+            });
+        }
+        let m = nblocks * pb / mb;
+        let mut out = vec![0f32; batch * m * d];
+        if batch == 0 {
+            return Ok(out);
+        }
+        let threads = rayon::current_num_threads().max(1);
+        let tasks = threads * batch.div_ceil(threads * TARGET_CHUNK);
+        let chunk = batch.div_ceil(tasks);
+        let shared = z.len() == d && batch > 1 || batch == 1;
+        match &self.dynamics {
+            DynamicsWeights::Lewm(w) => {
+                out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
+                    let c = o.len() / (m * d);
+                    let zc = if shared {
+                        &z[..d]
+                    } else {
+                        &z[i * chunk * d..(i * chunk + c) * d]
+                    };
+                    let bc = &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb];
+                    let mut s = self.pool.take();
+                    w.predict_chunk(zc, bc, c, m, o, &mut s);
+                    self.pool.put(s);
+                });
+            }
+            DynamicsWeights::FastLewm(w) => {
+                let cache = if shared && w.state.is_some() {
+                    let mut cache = self.state_cache.lock().unwrap_or_else(|e| e.into_inner());
+                    if cache.z != z[..d] {
+                        let mut s = self.pool.take();
+                        let mut kv = vec![0f32; w.state_kv_len()];
+                        w.state_kv(&z[..d], 1, &mut s, &mut kv);
+                        self.pool.put(s);
+                        cache.z = z[..d].to_vec();
+                        cache.kv = kv;
+                    }
+                    Some(cache.kv.clone())
+                } else {
+                    None
+                };
+                out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
+                    let c = o.len() / (m * d);
+                    let zc = if shared {
+                        &z[..d]
+                    } else {
+                        &z[i * chunk * d..(i * chunk + c) * d]
+                    };
+                    let bc = &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb];
+                    let mut s = self.pool.take();
+                    match &cache {
+                        Some(kv) => w.predict_chunk(zc, kv, bc, c, m, o, &mut s),
+                        None => {
+                            let mut kv = std::mem::take(&mut s.kv);
+                            if w.state.is_some() {
+                                kv.resize(c * w.state_kv_len(), 0.0);
+                                w.state_kv(zc, c, &mut s, &mut kv[..c * w.state_kv_len()]);
+                            }
+                            w.predict_chunk(zc, &kv, bc, c, m, o, &mut s);
+                            s.kv = kv;
+                        }
+                    }
+                    self.pool.put(s);
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl PlanningModel for Engine {
+    fn latent_dim(&self) -> usize {
+        self.config.latent_dim
+    }
+
+    fn block_dim(&self) -> usize {
+        self.planner_block_dim()
+    }
+
+    fn image_size(&self) -> usize {
+        self.config.encoder.image_size
+    }
+
+    fn model_calls_per_candidate(&self, blocks: usize) -> usize {
+        match (self.config.kind, self.config.variant) {
+            (ModelKind::FastLewm, _) => 1,
+            (ModelKind::Lewm, Variant::LongAction) => blocks / self.blocks_per_output(),
+            (ModelKind::Lewm, _) => blocks,
+        }
+    }
+
+    fn blocks_per_output(&self) -> usize {
+        self.config.block_steps() / self.config.frameskip
+    }
+
+    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {
+        let s = self.image_size();
+        Engine::encode(self, &frames[..n * s * s * 3], n).expect("frames of the model's size")
+    }
+
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
+        Engine::predict(self, z, blocks, batch, nblocks).expect("planner shapes")
+    }
+}

@@ -1,0 +1,17 @@
+//! What can go wrong when building the engine or calling it with bad shapes.
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum EngineError {
+    /// A weight tensor could not be read as f32 (wrong dtype or layout).
+    #[error("weight {name}: {message}")]
+    Weight { name: String, message: String },
+    /// An input of the wrong size.
+    #[error("{what}: expected {expected}, got {got}")]
+    Shape {
+        what: &'static str,
+        expected: String,
+        got: String,
+    },
+}

@@ -1,0 +1,298 @@
+//! Fast-LeWM dynamics (SPEC §2.4) for a chunk of candidates: action tokens -> causal prefix
+//! encoder -> parallel modulated predictor, every step in row tiles that stay in cache.
+//!
+//! The state token (position 0) only ever attends to itself, so its path through the prefix
+//! encoder is a per-row function of z_t; with one anchor for all candidates (CEM) it is run
+//! once per call and its keys/values shared by every candidate.
+
+use fastlewm_model::WorldModel;
+use fastlewm_model::fast_lewm::FastLewmDynamics;
+use gemm::Parallelism;
+
+use crate::action::ActionWeights;
+use crate::attention::{MAX_KEYS, attend_one};
+use crate::error::EngineError;
+use crate::gelu::silu_slice;
+use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::norm::{layer_norm, layer_norm_affine, modulated_row};
+use crate::scratch::{Scratch, grow};
+use crate::transformer::PreNormBlock;
+use crate::weights::{Affine, Dense};
+
+/// Epsilon of the predictor's parameter-free LayerNorm and of the prefix encoder's LayerNorms.
+const ADALN_EPS: f32 = 1e-6;
+const PREFIX_EPS: f64 = 1e-5;
+
+pub struct ModulatedBlockWeights {
+    pub mod_fc1: Dense,
+    pub mod_fc2: Dense,
+    pub fc1: Dense,
+    pub fc2: Dense,
+}
+
+pub struct FastLewmWeights {
+    pub state: Option<(Dense, Dense)>,
+    pub action: ActionWeights,
+    /// Sinusoidal positions 0..=MAX_KEYS, `[MAX_KEYS + 1, D]`, as burn computes them.
+    pub positions: Vec<f32>,
+    pub prefix: Vec<PreNormBlock>,
+    pub prefix_norm: Affine,
+    pub predictor: Vec<ModulatedBlockWeights>,
+    pub d: usize,
+    /// Widest hidden layer of any MLP here (sizes the scratch).
+    widest: usize,
+}
+
+/// burn's `sinusoidal_positions`: even channels sin(pos / 10000^(2i/d)), odd cos, in f64.
+fn sinusoidal(n: usize, d: usize) -> Vec<f32> {
+    let mut t = vec![0f32; n * d];
+    for pos in 0..n {
+        for i in 0..d / 2 {
+            let angle = pos as f64 / 10000f64.powf(2.0 * i as f64 / d as f64);
+            t[pos * d + 2 * i] = angle.sin() as f32;
+            t[pos * d + 2 * i + 1] = angle.cos() as f32;
+        }
+    }
+    t
+}
+
+impl FastLewmWeights {
+    pub fn new(model: &WorldModel, m: &FastLewmDynamics) -> Result<Self, EngineError> {
+        let c = model.config();
+        let d = c.latent_dim;
+        let state = match &m.state_token {
+            Some(s) => Some((
+                Dense::from_linear("state_token.fc1", &s.fc1)?,
+                Dense::from_linear("state_token.fc2", &s.fc2)?,
+            )),
+            None => None,
+        };
+        let prefix: Vec<PreNormBlock> = m
+            .prefix_encoder
+            .blocks
+            .iter()
+            .enumerate()
+            .map(|(i, b)| PreNormBlock::new(&format!("prefix.blocks.{i}"), b, c.fast.prefix_heads, PREFIX_EPS))
+            .collect::<Result<_, _>>()?;
+        let predictor: Vec<ModulatedBlockWeights> = m
+            .predictor
+            .blocks
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let name = format!("predictor.blocks.{i}");
+                Ok(ModulatedBlockWeights {
+                    mod_fc1: Dense::from_linear(&name, &b.mod_fc1)?,
+                    mod_fc2: Dense::from_linear(&name, &b.mod_fc2)?,
+                    fc1: Dense::from_linear(&name, &b.mlp.fc1)?,
+                    fc2: Dense::from_linear(&name, &b.mlp.fc2)?,
+                })
+            })
+            .collect::<Result<_, EngineError>>()?;
+        let widest = prefix
+            .iter()
+            .map(|b: &PreNormBlock| b.fc1.d_out)
+            .chain(
+                predictor
+                    .iter()
+                    .map(|b: &ModulatedBlockWeights| b.fc1.d_out.max(b.mod_fc1.d_out)),
+            )
+            .max()
+            .unwrap_or(0);
+        Ok(Self {
+            widest,
+            state,
+            action: ActionWeights::new("action_encoder", &m.action_encoder)?,
+            positions: sinusoidal(MAX_KEYS + 1, d),
+            prefix,
+            prefix_norm: Affine::from_layer_norm("prefix.norm", &m.prefix_encoder.norm, PREFIX_EPS)?,
+            predictor,
+            d,
+        })
+    }
+
+    /// Scratch length for hidden activations of `rows` rows (whole rows or one row tile).
+    fn hidden_len(&self, rows: usize) -> usize {
+        let state = self.state.as_ref().map_or(0, |(fc1, _)| fc1.d_out);
+        (rows * state.max(self.action.first.d_out)).max(ROW_TILE * self.widest)
+    }
+
+    fn pos(&self, p: usize) -> &[f32] {
+        &self.positions[p * self.d..(p + 1) * self.d]
+    }
+
+    /// Width of one state-token key/value record: every layer's `[k | v]`.
+    pub fn state_kv_len(&self) -> usize {
+        self.prefix.iter().map(|b| 2 * b.inner()).sum()
+    }
+
+    /// Keys/values of the state token at every prefix layer for `n` anchors `z` (`[n, D]`),
+    /// into `kv` (`[n, state_kv_len]`). Position 0 sees only itself, so its attention output is
+    /// its own value row.
+    pub fn state_kv(&self, z: &[f32], n: usize, s: &mut Scratch, kv: &mut [f32]) {
+        let Some((fc1, fc2)) = &self.state else {
+            return;
+        };
+        let d = self.d;
+        let hid = grow(&mut s.e, self.hidden_len(n));
+        let x = grow(&mut s.a, n * d);
+        linear(z, n, d, fc1, hid, fc1.d_out, Parallelism::None);
+        silu_slice(&mut hid[..n * fc1.d_out]);
+        linear(hid, n, fc1.d_out, fc2, x, d, Parallelism::None);
+        for row in x.chunks_exact_mut(d) {
+            row.iter_mut().zip(self.pos(0)).for_each(|(v, p)| *v += p);
+        }
+        let width = self.state_kv_len();
+        let mut off = 0;
+        for (l, b) in self.prefix.iter().enumerate() {
+            let inner = b.inner();
+            let normed = grow(&mut s.b, n * d);
+            layer_norm(x, d, b.eps, normed);
+            let qkv = grow(&mut s.c, n * 3 * inner);
+            linear(normed, n, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
+            for r in 0..n {
+                kv[r * width + off..r * width + off + 2 * inner]
+                    .copy_from_slice(&qkv[r * 3 * inner + inner..(r + 1) * 3 * inner]);
+            }
+            off += 2 * inner;
+            if l + 1 == self.prefix.len() {
+                break;
+            }
+            // Attention over the one key: the context is v itself.
+            let ctx = grow(&mut s.d, n * inner);
+            for r in 0..n {
+                ctx[r * inner..(r + 1) * inner].copy_from_slice(&qkv[r * 3 * inner + 2 * inner..(r + 1) * 3 * inner]);
+            }
+            let h = grow(&mut s.f, n * d);
+            linear(ctx, n, inner, &b.out, h, d, Parallelism::None);
+            x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
+            layer_norm(x, d, b.eps, normed);
+            gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h, Parallelism::None);
+            x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
+        }
+    }
+
+    /// Predicted latents for `c` candidates: `z` holds one anchor per candidate (`[c, D]`) or one
+    /// shared row (`[1, D]`); `state_kv` likewise (from [`Self::state_kv`]; empty without a state
+    /// token); `blocks` `[c, h, block_dim]`. Writes `out` `[c, h, D]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn predict_chunk(
+        &self,
+        z: &[f32],
+        state_kv: &[f32],
+        blocks: &[f32],
+        c: usize,
+        h: usize,
+        out: &mut [f32],
+        s: &mut Scratch,
+    ) {
+        let d = self.d;
+        let rows = c * h;
+        let shared = z.len() == d;
+        let has_state = self.state.is_some();
+        let offset = usize::from(has_state);
+        assert!(h + offset <= MAX_KEYS, "horizon {h} too long");
+
+        // Action tokens + positions (1..=h with a state token, 1..=h without: burn narrows the
+        // same table).
+        let x = grow(&mut s.a, rows * d);
+        let hidden = grow(&mut s.e, self.hidden_len(rows));
+        self.action.embed(blocks, rows, hidden, x);
+        for (i, row) in x.chunks_exact_mut(d).enumerate() {
+            let p = i % h + 1;
+            row.iter_mut().zip(self.pos(p)).for_each(|(v, q)| *v += q);
+        }
+
+        // Causal prefix encoder over the action tokens, the state token's keys in front.
+        let width = self.state_kv_len();
+        let mut off = 0;
+        for b in &self.prefix {
+            let inner = b.inner();
+            let normed = grow(&mut s.b, rows * d);
+            layer_norm(x, d, b.eps, normed);
+            let qkv = grow(&mut s.c, rows * 3 * inner);
+            linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
+            let ctx = grow(&mut s.d, rows * inner);
+            for cand in 0..c {
+                let st = if has_state {
+                    let r = if shared { 0 } else { cand };
+                    &state_kv[r * width + off..r * width + off + 2 * inner]
+                } else {
+                    &[][..]
+                };
+                let toks = &qkv[cand * h * 3 * inner..(cand + 1) * h * 3 * inner];
+                for j in 0..h {
+                    let key = |k: usize| -> (&[f32], &[f32]) {
+                        if k < offset {
+                            (&st[..inner], &st[inner..])
+                        } else {
+                            let t = &toks[(k - offset) * 3 * inner..(k - offset + 1) * 3 * inner];
+                            (&t[inner..2 * inner], &t[2 * inner..])
+                        }
+                    };
+                    let q = &toks[j * 3 * inner..j * 3 * inner + inner];
+                    let r = cand * h + j;
+                    attend_one(
+                        q,
+                        b.heads,
+                        b.head_dim,
+                        j + 1 + offset,
+                        key,
+                        &mut ctx[r * inner..(r + 1) * inner],
+                    );
+                }
+            }
+            off += 2 * inner;
+            let hbuf = grow(&mut s.f, rows * d);
+            linear(ctx, rows, inner, &b.out, hbuf, d, Parallelism::None);
+            x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
+            layer_norm(x, d, b.eps, normed);
+            gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Parallelism::None);
+            x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
+        }
+        // Prefixes, then SiLU: the only form the modulation heads read.
+        let prefixes = grow(&mut s.b, rows * d);
+        let pn = &self.prefix_norm;
+        layer_norm_affine(x, d, &pn.gamma, &pn.beta, pn.eps, prefixes);
+        silu_slice(prefixes);
+
+        // Parallel predictor: z_t broadcast to every prefix, residual modulated MLPs, in row
+        // tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
+        for (r, zr) in out[..rows * d].chunks_exact_mut(d).enumerate() {
+            let cand = r / h;
+            zr.copy_from_slice(if shared { z } else { &z[cand * d..(cand + 1) * d] });
+        }
+        for b in &self.predictor {
+            let mh = b.mod_fc1.d_out;
+            for start in (0..rows).step_by(ROW_TILE) {
+                let n = ROW_TILE.min(rows - start);
+                let m1 = grow(&mut s.c, n * mh);
+                linear(&prefixes[start * d..], n, d, &b.mod_fc1, m1, mh, Parallelism::None);
+                silu_slice(m1);
+                let m = grow(&mut s.d, n * 3 * d);
+                linear(m1, n, mh, &b.mod_fc2, m, 3 * d, Parallelism::None);
+                let zt = &mut out[start * d..(start + n) * d];
+                let u = grow(&mut s.g, n * d);
+                for i in 0..n {
+                    let mi = &m[i * 3 * d..(i + 1) * 3 * d];
+                    modulated_row(
+                        &zt[i * d..(i + 1) * d],
+                        &mi[..d],
+                        &mi[d..2 * d],
+                        ADALN_EPS,
+                        &mut u[i * d..(i + 1) * d],
+                    );
+                }
+                let y = grow(&mut s.f, n * d);
+                gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
+                for i in 0..n {
+                    let gate = &m[i * 3 * d + 2 * d..(i + 1) * 3 * d];
+                    let zi = &mut zt[i * d..(i + 1) * d];
+                    for ((z, g), y) in zi.iter_mut().zip(gate).zip(&y[i * d..(i + 1) * d]) {
+                        *z += g * y;
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,184 @@
+//! Element-wise activations without libm: a polynomial `exp`, an `erf` accurate to ~2e-7
+//! (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. All are branch-free so the
+//! slice versions vectorise (AVX-512 when the CPU has it, chosen at run time).
+
+/// e^x in f32: x = n ln2 + r with |r| <= ln2/2, e^r by its degree-7 Taylor polynomial
+/// (truncation < 6e-9 relative), 2^n put into the exponent bits.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that n * LN2_HI is exact for |n| < 2^11.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E).round();
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0 / 5040.0;
+    let p = p * r + 1.0 / 720.0;
+    let p = p * r + 1.0 / 120.0;
+    let p = p * r + 1.0 / 24.0;
+    let p = p * r + 1.0 / 6.0;
+    let p = p * r + 0.5;
+    let p = p * r + 1.0;
+    let p = p * r + 1.0;
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
+}
+
+/// erf(x) in f32, max absolute error ~2e-7. |x| < 0.5: the Maclaurin series to x^13
+/// (truncation < 2e-8); otherwise Abramowitz & Stegun 7.1.26, 1 - t P(t) e^{-x^2} with
+/// t = 1/(1 + p|x|) (error <= 1.5e-7), which is accurate where 1 - erf is not tiny relative to 1.
+#[inline(always)]
+pub fn erf(x: f32) -> f32 {
+    let a = x.abs();
+    // Series: 2/sqrt(pi) * sum_n (-1)^n x^(2n+1) / (n! (2n+1)).
+    let x2 = x * x;
+    let s = 1.205_533_3e-4_f32;
+    let s = s * x2 - 8.548_327e-4;
+    let s = s * x2 + 5.223_977_6e-3;
+    let s = s * x2 - 2.686_617_1e-2;
+    let s = s * x2 + 1.128_379_2e-1;
+    let s = s * x2 - 3.761_263_9e-1;
+    let s = s * x2 + std::f32::consts::FRAC_2_SQRT_PI;
+    let small = x * s;
+    // A&S 7.1.26.
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = 1.061_405_4_f32;
+    let poly = poly * t - 1.453_152_1;
+    let poly = poly * t + 1.421_413_8;
+    let poly = poly * t - 0.284_496_74;
+    let poly = poly * t + 0.254_829_6;
+    let large = 1.0 - poly * t * exp(-a * a);
+    let large = large.copysign(x);
+    if a < 0.5 { small } else { large }
+}
+
+/// Exact GELU, `x/2 (1 + erf(x / sqrt 2))`, as burn's `gelu`.
+#[inline(always)]
+pub fn gelu(x: f32) -> f32 {
+    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// SiLU, `x sigmoid(x)`.
+#[inline(always)]
+pub fn silu(x: f32) -> f32 {
+    x / (1.0 + exp(-x))
+}
+
+macro_rules! slice_op {
+    ($(#[$doc:meta])* $name:ident, $wide:ident, $f:expr) => {
+        $(#[$doc])*
+        pub fn $name(xs: &mut [f32]) {
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has the features the function was compiled for.
+                unsafe { $wide(xs) };
+                return;
+            }
+            xs.iter_mut().for_each(|v| *v = $f(*v));
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+        fn $wide(xs: &mut [f32]) {
+            xs.iter_mut().for_each(|v| *v = $f(*v));
+        }
+    };
+}
+
+slice_op!(
+    /// GELU in place over a slice.
+    gelu_slice, gelu_slice_avx512, gelu
+);
+slice_op!(
+    /// SiLU in place over a slice.
+    silu_slice, silu_slice_avx512, silu
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// erf in f64 by its Maclaurin series (|x| < 3) or continued fraction (beyond), to ~1e-15.
+    fn erf64(x: f64) -> f64 {
+        let a = x.abs();
+        let v = if a < 3.0 {
+            let (mut term, mut sum, mut n) = (a, a, 0.0);
+            while term.abs() > 1e-17 * sum.abs() {
+                n += 1.0;
+                term *= -a * a / n;
+                sum += term / (2.0 * n + 1.0);
+            }
+            sum * 2.0 / std::f64::consts::PI.sqrt()
+        } else {
+            // erfc(a) = exp(-a^2)/sqrt(pi) * 1/(a + 1/2/(a + 1/(a + 3/2/(a + ...)))) (Lentz-free,
+            // evaluated backwards from depth 60).
+            let mut f = a;
+            for k in (1..60).rev() {
+                f = a + (k as f64 / 2.0) / f;
+            }
+            1.0 - (-a * a).exp() / std::f64::consts::PI.sqrt() / f
+        };
+        v.copysign(x)
+    }
+
+    #[test]
+    fn reference_erf_is_right() {
+        // Known values: erf(0.5), erf(1), erf(2), erf(3.5).
+        let known = [
+            (0.5, 0.520_499_877_813_046_5),
+            (1.0, 0.842_700_792_949_714_9),
+            (2.0, 0.995_322_265_018_952_7),
+            (3.5, 0.999_999_256_901_627_7),
+        ];
+        for (x, want) in known {
+            assert!((erf64(x) - want).abs() < 1e-13, "erf64({x})");
+        }
+    }
+
+    #[test]
+    fn erf_and_gelu_match_f64_to_a_few_ulp() {
+        let (mut worst_erf, mut worst_gelu) = (0f64, 0f64);
+        let mut xs: Vec<f32> = (-120_000..=120_000).map(|i| i as f32 * 1e-4).collect();
+        xs.extend([-30.0, -9.0, 9.0, 30.0, 1e-30, -1e-7]);
+        for &x in &xs {
+            let e = (erf(x) as f64 - erf64(x as f64)).abs();
+            worst_erf = worst_erf.max(e);
+            let xd = x as f64;
+            let g64 = 0.5 * xd * (1.0 + erf64(xd / std::f64::consts::SQRT_2));
+            // Relative to max(1, |x|): GELU's own scale.
+            worst_gelu = worst_gelu.max((gelu(x) as f64 - g64).abs() / xd.abs().max(1.0));
+        }
+        assert!(worst_erf < 4e-7, "erf max error {worst_erf:e}");
+        assert!(worst_gelu < 4e-7, "gelu max error {worst_gelu:e}");
+        // Near zero erf keeps its relative accuracy.
+        assert!(((erf(1e-6) as f64) / (erf64(1e-6)) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn exp_and_silu_are_accurate() {
+        for i in -800..=800 {
+            let x = i as f32 * 0.1;
+            let rel = ((exp(x) as f64) / (x as f64).exp() - 1.0).abs();
+            assert!(rel < 5e-7, "exp({x}) rel error {rel:e}");
+            let s64 = x as f64 / (1.0 + (-(x as f64)).exp());
+            assert!(
+                (silu(x) as f64 - s64).abs() < 1e-6 * (x.abs() as f64).max(1.0),
+                "silu({x})"
+            );
+        }
+    }
+
+    #[test]
+    fn slice_versions_equal_the_scalar_ones() {
+        let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.013).collect();
+        let mut g = xs.clone();
+        gelu_slice(&mut g);
+        let mut s = xs.clone();
+        silu_slice(&mut s);
+        for ((x, g), s) in xs.iter().zip(&g).zip(&s) {
+            assert!((gelu(*x) - g).abs() <= 1e-7 * x.abs().max(1.0));
+            assert!((silu(*x) - s).abs() <= 1e-7 * x.abs().max(1.0));
+        }
+    }
+}

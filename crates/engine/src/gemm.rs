@@ -1,0 +1,120 @@
+//! Matrix products through the `gemm` crate (the kernel burn-flex uses, AVX-512 when present),
+//! with the bias written first so the product accumulates onto it, and the GELU MLP done in row
+//! tiles so its wide hidden activations stay in cache between the two products.
+
+use gemm::Parallelism;
+
+use crate::gelu::gelu_slice;
+use crate::weights::Dense;
+
+/// Rows of the MLP's hidden layer kept live at once (64 x 2048 floats = 512 KiB, in L2).
+pub const ROW_TILE: usize = 64;
+
+/// `y[r, ..] = x[r, ..] W + b` for `rows` rows; row `r` of `x` starts at `r * ldx`, of `y` at
+/// `r * ldy`. `par` splits one product over threads (encoder); the dynamics split candidates
+/// instead and pass `Parallelism::None`.
+pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], ldy: usize, par: Parallelism) {
+    let (k, n) = (layer.d_in, layer.d_out);
+    if rows == 0 {
+        return;
+    }
+    assert!(ldx >= k && ldy >= n);
+    assert!(x.len() >= (rows - 1) * ldx + k, "linear: x too short");
+    assert!(y.len() >= (rows - 1) * ldy + n, "linear: y too short");
+    for r in 0..rows {
+        y[r * ldy..r * ldy + n].copy_from_slice(&layer.b);
+    }
+    // SAFETY: the asserts above bound every index gemm touches: x rows of k at stride ldx,
+    // y rows of n at stride ldy, W dense [k, n].
+    unsafe {
+        gemm::gemm(
+            rows,
+            n,
+            k,
+            y.as_mut_ptr(),
+            1,
+            ldy as isize,
+            true,
+            x.as_ptr(),
+            1,
+            ldx as isize,
+            layer.w.as_ptr(),
+            1,
+            n as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+/// `dst = a b` for general strided operands (the encoder's attention products).
+#[allow(clippy::too_many_arguments)]
+pub fn product(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: &[f32],
+    a_rs: usize,
+    a_cs: usize,
+    b: &[f32],
+    b_rs: usize,
+    b_cs: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(dst.len() >= (m - 1) * dst_rs + n);
+    assert!(k == 0 || a.len() > (m - 1) * a_rs + (k - 1) * a_cs);
+    assert!(k == 0 || b.len() > (k - 1) * b_rs + (n - 1) * b_cs);
+    // SAFETY: bounds checked above for every (row, column) gemm reads or writes.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            false,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            0.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows, ROW_TILE rows at a time.
+/// `hidden` is scratch of at least `ROW_TILE * fc1.d_out`.
+pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], par: Parallelism) {
+    let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
+    for start in (0..rows).step_by(ROW_TILE) {
+        let r = ROW_TILE.min(rows - start);
+        let hid = &mut hidden[..r * h];
+        linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
+        gelu_slice(hid);
+        linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
+    }
+}
+
+/// Parallelism for a product that should use every rayon thread.
+pub fn all_threads() -> Parallelism {
+    match rayon::current_num_threads() {
+        0 | 1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
+    }
+}

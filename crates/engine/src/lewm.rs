@@ -1,0 +1,260 @@
+//! LeWM dynamics (SPEC §2.3) rolled out for a chunk of candidates exactly as burn's
+//! `LewmDynamics::rollout`: step `len` runs the predictor on the window of the last `history`
+//! (latent, action) pairs, positions 0.. by place in the window, and appends
+//! `pred_proj(last token)`.
+//!
+//! What is reused, because it is truly unchanged:
+//! - the AdaLN modulation of each action (it depends on the action alone, not its position),
+//!   computed once per candidate for all blocks in one wide GEMM;
+//! - while the window still grows from the start (`len <= history`), every earlier token keeps
+//!   its latent, action and position, and attention is causal, so its keys/values at every
+//!   layer are those of the previous step: only the new token is run. Once the window slides,
+//!   every token's position changes and the whole window is recomputed;
+//! - in the last layer only the last token's output is read, so the other tokens stop after
+//!   their keys/values.
+
+use fastlewm_model::WorldModel;
+use fastlewm_model::lewm::{ConditionalBlock, LewmDynamics};
+use gemm::Parallelism;
+
+use crate::action::ActionWeights;
+use crate::attention::{MAX_KEYS, attend_one};
+use crate::error::EngineError;
+use crate::gelu::silu_slice;
+use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::norm::{layer_norm, modulated_row};
+use crate::scratch::{Scratch, grow};
+use crate::weights::{Affine, Dense, ProjectorWeights, param};
+
+/// Epsilon of the parameter-free LayerNorm the modulation applies to.
+const ADALN_EPS: f32 = 1e-6;
+/// Epsilon of the affine LayerNorms (attn_norm, mlp_norm, the predictor's final norm).
+const NORM_EPS: f64 = 1e-5;
+
+pub struct ConditionalBlockWeights {
+    /// attn_norm's affine folded in; output [q | k | v].
+    pub qkv: Dense,
+    pub out: Dense,
+    /// mlp_norm's affine folded in.
+    pub fc1: Dense,
+    pub fc2: Dense,
+    pub heads: usize,
+    pub head_dim: usize,
+}
+
+impl ConditionalBlockWeights {
+    fn new(name: &str, b: &ConditionalBlock, heads: usize) -> Result<Self, EngineError> {
+        let attn_norm = Affine::from_layer_norm(name, &b.attn_norm, NORM_EPS)?;
+        let mlp_norm = Affine::from_layer_norm(name, &b.mlp_norm, NORM_EPS)?;
+        let qkv = Dense::from_linear(name, &b.attn.qkv)?.after_affine(&attn_norm);
+        Ok(Self {
+            head_dim: qkv.d_out / 3 / heads,
+            qkv,
+            out: Dense::from_linear(name, &b.attn.out)?,
+            fc1: Dense::from_linear(name, &b.mlp.fc1)?.after_affine(&mlp_norm),
+            fc2: Dense::from_linear(name, &b.mlp.fc2)?,
+            heads,
+        })
+    }
+
+    fn inner(&self) -> usize {
+        self.heads * self.head_dim
+    }
+}
+
+pub struct LewmWeights {
+    pub action: ActionWeights,
+    /// Every block's `Linear(D, 6D)` side by side: `[D, depth * 6D]`, read after SiLU.
+    pub adaln: Dense,
+    /// Learned positions `[history, D]`.
+    pub pos: Vec<f32>,
+    pub blocks: Vec<ConditionalBlockWeights>,
+    /// The predictor's final LayerNorm folded into pred_proj's first linear.
+    pub pred_proj: ProjectorWeights,
+    pub history: usize,
+    pub d: usize,
+}
+
+impl LewmWeights {
+    pub fn new(model: &WorldModel, m: &LewmDynamics) -> Result<Self, EngineError> {
+        let c = model.config();
+        let blocks = m
+            .predictor
+            .blocks
+            .iter()
+            .enumerate()
+            .map(|(i, b)| ConditionalBlockWeights::new(&format!("predictor.blocks.{i}"), b, c.lewm.heads))
+            .collect::<Result<Vec<_>, _>>()?;
+        let adaln = m
+            .predictor
+            .blocks
+            .iter()
+            .map(|b| Dense::from_linear("predictor.adaln", &b.adaln))
+            .collect::<Result<Vec<_>, _>>()?;
+        let norm = Affine::from_layer_norm("predictor.norm", &m.predictor.norm, NORM_EPS)?;
+        Ok(Self {
+            action: ActionWeights::new("action_encoder", &m.action_encoder)?,
+            adaln: Dense::concat_outputs(&adaln),
+            pos: param("predictor.pos_embed", &m.predictor.pos_embed)?,
+            blocks,
+            pred_proj: ProjectorWeights::new("pred_proj", &m.pred_proj, Some(&norm))?,
+            history: c.history,
+            d: c.latent_dim,
+        })
+    }
+
+    /// Rolls out `c` candidates: `z` is `[c, D]` or one shared row `[1, D]`, `blocks`
+    /// `[c, m, block_dim]` (the model's own blocks). Writes the m predicted latents `[c, m, D]`.
+    pub fn predict_chunk(&self, z: &[f32], blocks: &[f32], c: usize, m: usize, out: &mut [f32], s: &mut Scratch) {
+        let d = self.d;
+        let hist = self.history;
+        let depth = self.blocks.len();
+        assert!(hist <= MAX_KEYS);
+        let shared = z.len() == d;
+        let mod_w = 6 * d;
+        let inner_max = self.blocks.iter().map(|b| b.inner()).max().unwrap_or(0);
+        let widest = self
+            .blocks
+            .iter()
+            .map(|b| b.fc1.d_out)
+            .chain([self.pred_proj.fc1.d_out])
+            .max()
+            .unwrap_or(0);
+
+        // Action tokens -> SiLU -> every block's modulation, once per action.
+        let hidden = grow(&mut s.e, (c * m * self.action.first.d_out).max(ROW_TILE * widest));
+        let act = grow(&mut s.g, c * m * d);
+        self.action.embed(blocks, c * m, hidden, act);
+        silu_slice(act);
+        let mods = grow(&mut s.h, c * m * depth * mod_w);
+        linear(act, c * m, d, &self.adaln, mods, depth * mod_w, Parallelism::None);
+
+        let kv_row = 2 * inner_max;
+        let kv = grow(&mut s.kv, depth * c * hist * kv_row);
+        let kv_at = |l: usize, cand: usize, p: usize| ((l * c + cand) * hist + p) * kv_row;
+        let x = grow(&mut s.a, c * hist * d);
+        let u = grow(&mut s.b, c * hist * d);
+        let qkv = grow(&mut s.c, c * hist * 3 * inner_max);
+        let ctx = grow(&mut s.d, c * hist * inner_max);
+        let y = grow(&mut s.f, c * hist * d);
+
+        let mut prev_start = usize::MAX;
+        let mut cached = 0;
+        for len in 1..=m {
+            let start = len.saturating_sub(hist);
+            let t = len - start;
+            let first_new = if start == prev_start { cached } else { 0 };
+            prev_start = start;
+            let nn = t - first_new;
+            // Row r: candidate r / nn, window position first_new + r % nn.
+            let mut rows = c * nn;
+            let row_pos = |r: usize, compact: bool| -> (usize, usize) {
+                if compact {
+                    (r, t - 1)
+                } else {
+                    (r / nn, first_new + r % nn)
+                }
+            };
+            for r in 0..rows {
+                let (cand, p) = row_pos(r, false);
+                let a = start + p;
+                let lat: &[f32] = if a == 0 {
+                    if shared { z } else { &z[cand * d..(cand + 1) * d] }
+                } else {
+                    &out[(cand * m + a - 1) * d..(cand * m + a) * d]
+                };
+                for ((x, l), q) in x[r * d..(r + 1) * d]
+                    .iter_mut()
+                    .zip(lat)
+                    .zip(&self.pos[p * d..(p + 1) * d])
+                {
+                    *x = l + q;
+                }
+            }
+            let mut compact = false;
+            for (l, b) in self.blocks.iter().enumerate() {
+                let inner = b.inner();
+                let m_at = |cand: usize, p: usize| &mods[((cand * m + start + p) * depth + l) * mod_w..][..mod_w];
+                // Attention sublayer: modulate(LN x) -> attn_norm (in qkv) -> qkv.
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let mo = m_at(cand, p);
+                    modulated_row(
+                        &x[r * d..(r + 1) * d],
+                        &mo[..d],
+                        &mo[d..2 * d],
+                        ADALN_EPS,
+                        &mut y[r * d..(r + 1) * d],
+                    );
+                }
+                layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
+                linear(u, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let at = kv_at(l, cand, p);
+                    kv[at..at + 2 * inner].copy_from_slice(&qkv[r * 3 * inner + inner..(r + 1) * 3 * inner]);
+                }
+                // The last layer only feeds the last token onward.
+                let mut q_row: fn(usize, usize) -> usize = |r, _| r;
+                if l + 1 == depth && nn > 1 {
+                    for cand in 0..c {
+                        x.copy_within((cand * nn + nn - 1) * d..(cand * nn + nn) * d, cand * d);
+                    }
+                    rows = c;
+                    compact = true;
+                    q_row = |cand, nn| cand * nn + nn - 1;
+                }
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let qr = q_row(r, nn);
+                    let q = &qkv[qr * 3 * inner..qr * 3 * inner + inner];
+                    let kv_ref: &[f32] = kv;
+                    let key = |j: usize| -> (&[f32], &[f32]) {
+                        let at = kv_at(l, cand, j);
+                        (&kv_ref[at..at + inner], &kv_ref[at + inner..at + 2 * inner])
+                    };
+                    attend_one(q, b.heads, b.head_dim, p + 1, key, &mut ctx[r * inner..(r + 1) * inner]);
+                }
+                linear(ctx, rows, inner, &b.out, y, d, Parallelism::None);
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let gate = &m_at(cand, p)[2 * d..3 * d];
+                    for ((x, g), h) in x[r * d..(r + 1) * d].iter_mut().zip(gate).zip(&y[r * d..(r + 1) * d]) {
+                        *x += g * h;
+                    }
+                }
+                // MLP sublayer: modulate(LN x) -> mlp_norm (in fc1) -> GELU MLP, gated.
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let mo = m_at(cand, p);
+                    modulated_row(
+                        &x[r * d..(r + 1) * d],
+                        &mo[3 * d..4 * d],
+                        &mo[4 * d..5 * d],
+                        ADALN_EPS,
+                        &mut y[r * d..(r + 1) * d],
+                    );
+                }
+                layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
+                gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
+                for r in 0..rows {
+                    let (cand, p) = row_pos(r, compact);
+                    let gate = &m_at(cand, p)[5 * d..6 * d];
+                    for ((x, g), h) in x[r * d..(r + 1) * d].iter_mut().zip(gate).zip(&y[r * d..(r + 1) * d]) {
+                        *x += g * h;
+                    }
+                }
+            }
+            cached = t;
+            // x: the last token of each candidate's window -> final norm (in fc1) -> pred_proj.
+            let rows_now = if compact { c } else { rows };
+            debug_assert_eq!(rows_now, c);
+            layer_norm(&x[..c * d], d, NORM_EPS as f32, &mut u[..c * d]);
+            let p = &self.pred_proj;
+            gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y, Parallelism::None);
+            for cand in 0..c {
+                out[(cand * m + len - 1) * d..(cand * m + len) * d].copy_from_slice(&y[cand * d..(cand + 1) * d]);
+            }
+        }
+    }
+}

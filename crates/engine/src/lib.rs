@@ -1,0 +1,24 @@
+//! fastlewm-engine: a fused, allocation-light fp32 CPU forward of trained world models for CEM
+//! planning (DESIGN §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
+//! burn forward stays the reference, and the tests hold this one to it.
+//!
+//! Reading order: `gelu` (activations) -> `norm` -> `gemm` (products, fused MLP) -> `attention`
+//! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
+//! `fast_lewm` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
+
+pub mod action;
+pub mod attention;
+pub mod engine;
+mod error;
+pub mod fast_lewm;
+pub mod gelu;
+pub mod gemm;
+pub mod lewm;
+pub mod norm;
+pub mod scratch;
+pub mod transformer;
+pub mod vit;
+pub mod weights;
+
+pub use engine::Engine;
+pub use error::EngineError;

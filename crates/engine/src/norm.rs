@@ -1,0 +1,79 @@
+//! Row-wise normalisations over the last dimension: LayerNorm (biased variance, as burn) with an
+//! optional affine, and the DiT `modulate(LN(x), shift, scale) = LN(x) (1 + scale) + shift` in the
+//! same pass.
+
+/// Mean and biased variance of a row, summed in 16 independent lanes so it vectorises.
+#[inline]
+fn mean_var(x: &[f32]) -> (f32, f32) {
+    let n = x.len() as f32;
+    let sum = lane_sum(x, |v| v);
+    let mean = sum / n;
+    let var = lane_sum(x, |v| (v - mean) * (v - mean)) / n;
+    (mean, var)
+}
+
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0f32; 16];
+    let chunks = x.chunks_exact(16);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += f(*v);
+        }
+    }
+    acc.iter().sum::<f32>() + rest.iter().map(|v| f(*v)).sum::<f32>()
+}
+
+/// `out = (x - mean) / sqrt(var + eps)` per row of width `d` (no affine).
+pub fn layer_norm(x: &[f32], d: usize, eps: f32, out: &mut [f32]) {
+    for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+        let (mean, var) = mean_var(row);
+        let inv = 1.0 / (var + eps).sqrt();
+        o.iter_mut().zip(row).for_each(|(o, v)| *o = (v - mean) * inv);
+    }
+}
+
+/// LayerNorm with affine: `out = norm(x) * gamma + beta`.
+pub fn layer_norm_affine(x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: f32, out: &mut [f32]) {
+    for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+        let (mean, var) = mean_var(row);
+        let inv = 1.0 / (var + eps).sqrt();
+        for (((o, v), g), b) in o.iter_mut().zip(row).zip(gamma).zip(beta) {
+            *o = (v - mean) * inv * g + b;
+        }
+    }
+}
+
+/// One row: `out = norm(x) * (1 + scale) + shift`.
+#[inline]
+pub fn modulated_row(x: &[f32], shift: &[f32], scale: &[f32], eps: f32, out: &mut [f32]) {
+    let (mean, var) = mean_var(x);
+    let inv = 1.0 / (var + eps).sqrt();
+    for (((o, v), sh), sc) in out.iter_mut().zip(x).zip(shift).zip(scale) {
+        *o = (v - mean) * inv * (1.0 + sc) + sh;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_are_standardised_and_modulated() {
+        let x: Vec<f32> = (0..40).map(|i| (i as f32 * 0.7).sin() * 3.0 + 1.0).collect();
+        let mut y = vec![0f32; 40];
+        layer_norm(&x, 20, 1e-6, &mut y);
+        for row in y.chunks(20) {
+            let m: f32 = row.iter().sum::<f32>() / 20.0;
+            let v: f32 = row.iter().map(|a| (a - m) * (a - m)).sum::<f32>() / 20.0;
+            assert!(m.abs() < 1e-6 && (v - 1.0).abs() < 1e-4);
+        }
+        let (shift, scale) = (vec![0.5f32; 20], vec![1.0f32; 20]);
+        let mut z = vec![0f32; 20];
+        modulated_row(&x[..20], &shift, &scale, 1e-6, &mut z);
+        for (z, y) in z.iter().zip(&y[..20]) {
+            assert!((z - (2.0 * y + 0.5)).abs() < 1e-5);
+        }
+    }
+}

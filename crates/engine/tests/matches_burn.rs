@@ -1,0 +1,229 @@
+//! The fused forward against burn's, on small configs with every parameter randomised (AdaLN-zero
+//! would otherwise hide the modulation paths) and non-trivial BatchNorm running statistics.
+
+use burn::module::{Module, ModuleMapper, Param};
+use burn::prelude::*;
+use burn::tensor::{Distribution, TensorData};
+use fastlewm_engine::Engine;
+use fastlewm_model::{ModelConfig, ModelKind, Variant, WorldModel, frames_tensor};
+
+/// Every float parameter redrawn: gammas 1 + N(0, 0.1), running variances U(0.5, 2), the rest
+/// N(0, 0.08^2) (running means too).
+struct Randomise {
+    path: Vec<String>,
+}
+
+impl ModuleMapper for Randomise {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let leaf = self.path.last().cloned().unwrap_or_default();
+        param.map(|t| {
+            let (shape, device) = (t.shape(), t.device());
+            match leaf.as_str() {
+                "gamma" => Tensor::random(shape, Distribution::Normal(1.0, 0.1), &device),
+                "running_var" => Tensor::random(shape, Distribution::Uniform(0.5, 2.0), &device),
+                _ => Tensor::random(shape, Distribution::Normal(0.0, 0.08), &device),
+            }
+        })
+    }
+}
+
+/// A small model of the given kind/variant: 32 px frames, 8 px patches, latent 48.
+fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
+    let mut c = ModelConfig::preset("tiny", kind, 2).unwrap();
+    c.latent_dim = 48;
+    c.projector_hidden = 64;
+    c.encoder.image_size = 32;
+    c.encoder.patch_size = 8;
+    c.encoder.width = 40;
+    c.encoder.heads = 2;
+    c.encoder.mlp_dim = 96;
+    c.action_embedder.hidden = 64;
+    c.lewm.depth = 2;
+    c.lewm.heads = 4;
+    c.lewm.head_dim = 20;
+    c.lewm.mlp_dim = 128;
+    c.fast.state_hidden = 64;
+    c.fast.prefix_depth = 2;
+    c.fast.prefix_heads = 4;
+    c.fast.prefix_mlp_dim = 96;
+    c.fast.predictor_depth = 2;
+    c.fast.modulation_hidden = 80;
+    c.fast.predictor_mlp_dim = 128;
+    c.with_variant(variant).unwrap()
+}
+
+fn random_model(config: &ModelConfig, seed: u64) -> (WorldModel, Device) {
+    let device = Device::flex();
+    device.seed(seed);
+    let model = WorldModel::new(config, &device).unwrap();
+    let model = model.map(&mut Randomise { path: Vec::new() });
+    (model, device)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
+}
+
+fn normal(n: usize, seed: u64) -> Vec<f32> {
+    // A small deterministic generator (xorshift + Box-Muller): inputs need no quality.
+    let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut uniform = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    (0..n)
+        .map(|_| ((-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos()) as f32)
+        .collect()
+}
+
+/// max |a - b| relative to max |reference|; also returns the scale.
+fn rel_diff(fused: &[f32], reference: &[f32]) -> (f32, f32) {
+    assert_eq!(fused.len(), reference.len());
+    let scale = reference.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let diff = fused.iter().zip(reference).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    (diff / scale, scale)
+}
+
+fn burn_predict(
+    model: &WorldModel,
+    device: &Device,
+    z: &[f32],
+    blocks: &[f32],
+    batch: usize,
+    nblocks: usize,
+) -> Vec<f32> {
+    let d = model.config().latent_dim;
+    let bd = model.config().frameskip * model.config().action_dim;
+    let rows = z.len() / d;
+    let zt = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [rows, d]), device);
+    let zt = if rows == 1 { zt.repeat_dim(0, batch) } else { zt };
+    let a = Tensor::<3>::from_data(TensorData::new(blocks.to_vec(), [batch, nblocks, bd]), device);
+    to_vec(model.predict(zt, a).unwrap())
+}
+
+const TOL: f32 = 1e-4;
+
+/// encode, then predict with a shared anchor (H = 5) and per-candidate anchors (H = 5 and 3).
+fn check(kind: ModelKind, variant: Variant, seed: u64) {
+    let config = small_config(kind, variant);
+    let (model, device) = random_model(&config, seed);
+    let engine = Engine::from_model(&model).unwrap();
+    let (d, s) = (config.latent_dim, config.encoder.image_size);
+    let bd = config.frameskip * config.action_dim;
+
+    let n = 3;
+    let mut state = seed as u32 | 1;
+    let frames: Vec<u8> = (0..n * s * s * 3)
+        .map(|_| {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 24) as u8
+        })
+        .collect();
+    let want = to_vec(
+        model
+            .encode(frames_tensor(frames.clone(), [n, s, s, 3], &device))
+            .unwrap(),
+    );
+    let got = engine.encode(&frames, n).unwrap();
+    let (diff, scale) = rel_diff(&got, &want);
+    eprintln!("{kind:?}/{variant:?} encode: rel diff {diff:e}, scale {scale}");
+    assert!(
+        diff <= TOL,
+        "{kind:?}/{variant:?} encode: rel diff {diff:e} (scale {scale})"
+    );
+
+    let batch = 37;
+    let nblocks_list: &[usize] = if variant == Variant::LongAction { &[5] } else { &[5, 3] };
+    for &nblocks in nblocks_list {
+        let blocks = normal(batch * nblocks * bd, seed + nblocks as u64);
+        for per_candidate in [false, true] {
+            let z = if per_candidate {
+                normal(batch * d, seed + 100)
+            } else {
+                got[..d].to_vec()
+            };
+            let want = burn_predict(&model, &device, &z, &blocks, batch, nblocks);
+            let fused = engine.predict(&z, &blocks, batch, nblocks).unwrap();
+            let (diff, scale) = rel_diff(&fused, &want);
+            eprintln!(
+                "{kind:?}/{variant:?} nblocks {nblocks} per-candidate {per_candidate}: rel diff {diff:e}, scale {scale}"
+            );
+            assert!(
+                diff <= TOL,
+                "{kind:?}/{variant:?} predict nblocks {nblocks} per-candidate z {per_candidate}: rel diff {diff:e} (scale {scale})"
+            );
+            // The comparison must be able to fail: the randomised model really moves z and
+            // really depends on the actions.
+            let outs = want.len() / (batch * d);
+            let first = &want[..outs * d];
+            let second = &want[outs * d..2 * outs * d];
+            let spread = first.iter().zip(second).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                spread > 1e-2 * scale,
+                "outputs barely depend on the candidate ({spread})"
+            );
+        }
+    }
+}
+
+#[test]
+fn fast_lewm_matches_burn() {
+    check(ModelKind::FastLewm, Variant::Full, 11);
+}
+
+#[test]
+fn fast_lewm_terminal_only_matches_burn() {
+    check(ModelKind::FastLewm, Variant::TerminalOnly, 12);
+}
+
+#[test]
+fn fast_lewm_without_state_token_matches_burn() {
+    check(ModelKind::FastLewm, Variant::NoStateToken, 13);
+}
+
+#[test]
+fn lewm_matches_burn() {
+    check(ModelKind::Lewm, Variant::Full, 14);
+}
+
+#[test]
+fn long_action_lewm_matches_burn() {
+    check(ModelKind::Lewm, Variant::LongAction, 15);
+}
+
+#[test]
+fn shared_and_repeated_anchors_agree() {
+    // A shared z row (state token cached) and the same z repeated per candidate give the same
+    // latents; a second call with another shared z must not reuse the first one's cache.
+    let config = small_config(ModelKind::FastLewm, Variant::Full);
+    let (model, _) = random_model(&config, 21);
+    let engine = Engine::from_model(&model).unwrap();
+    let (d, bd, batch) = (config.latent_dim, 10, 30);
+    let blocks = normal(batch * 5 * bd, 1);
+    for seed in [2, 3] {
+        let z = normal(d, seed);
+        let repeated: Vec<f32> = (0..batch).flat_map(|_| z.iter().copied()).collect();
+        let a = engine.predict(&z, &blocks, batch, 5).unwrap();
+        let b = engine.predict(&repeated, &blocks, batch, 5).unwrap();
+        let (diff, _) = rel_diff(&a, &b);
+        assert!(diff < 1e-6, "seed {seed}: {diff:e}");
+    }
+}
+
+#[test]
+fn bad_shapes_are_errors() {
+    let config = small_config(ModelKind::Lewm, Variant::Full);
+    let (model, _) = random_model(&config, 31);
+    let engine = Engine::from_model(&model).unwrap();
+    assert!(engine.encode(&[0u8; 10], 1).is_err());
+    assert!(engine.predict(&[0.0; 47], &[0.0; 50], 1, 5).is_err());
+    assert!(engine.predict(&[0.0; 48], &[0.0; 49], 1, 5).is_err());
+}
