@@ -1,6 +1,7 @@
 //! Element-wise activations without libm: a polynomial `exp`, an `erf` accurate to ~2e-7
 //! (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. All are branch-free so the
-//! slice versions vectorise (AVX-512 when the CPU has it, chosen at run time).
+//! slice versions vectorise (AVX-512 when the CPU has it, chosen at run time). They use
+//! `mul_add`, which is one instruction there; elsewhere it is libm's exact fma (slow, correct).
 
 /// e^x in f32: x = n ln2 + r with |r| <= ln2/2, e^r by its degree-7 Taylor polynomial
 /// (truncation < 6e-9 relative), 2^n put into the exponent bits.
@@ -10,18 +11,22 @@ pub fn exp(x: f32) -> f32 {
     // ln 2 split so that n * LN2_HI is exact for |n| < 2^11.
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
+    // Adding 1.5 * 2^23 rounds to the nearest integer in the FPU itself and leaves that
+    // integer in the low mantissa bits (`f32::round` and `as i32` stop the loop vectorising).
+    const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E).round();
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let p = 1.0 / 5040.0;
-    let p = p * r + 1.0 / 720.0;
-    let p = p * r + 1.0 / 120.0;
-    let p = p * r + 1.0 / 24.0;
-    let p = p * r + 1.0 / 6.0;
-    let p = p * r + 0.5;
-    let p = p * r + 1.0;
-    let p = p * r + 1.0;
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    let t = x.mul_add(LOG2E, ROUND);
+    let n = t - ROUND;
+    let r = n.mul_add(-LN2_LO, n.mul_add(-LN2_HI, x));
+    let p = (1.0f32 / 5040.0).mul_add(r, 1.0 / 720.0);
+    let p = p.mul_add(r, 1.0 / 120.0);
+    let p = p.mul_add(r, 1.0 / 24.0);
+    let p = p.mul_add(r, 1.0 / 6.0);
+    let p = p.mul_add(r, 0.5);
+    let p = p.mul_add(r, 1.0);
+    let p = p.mul_add(r, 1.0);
+    let int = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    let scale = f32::from_bits((int.wrapping_add(127) as u32) << 23);
     p * scale
 }
 
@@ -34,21 +39,21 @@ pub fn erf(x: f32) -> f32 {
     // Series: 2/sqrt(pi) * sum_n (-1)^n x^(2n+1) / (n! (2n+1)).
     let x2 = x * x;
     let s = 1.205_533_3e-4_f32;
-    let s = s * x2 - 8.548_327e-4;
-    let s = s * x2 + 5.223_977_6e-3;
-    let s = s * x2 - 2.686_617_1e-2;
-    let s = s * x2 + 1.128_379_2e-1;
-    let s = s * x2 - 3.761_263_9e-1;
-    let s = s * x2 + std::f32::consts::FRAC_2_SQRT_PI;
+    let s = s.mul_add(x2, -8.548_327e-4);
+    let s = s.mul_add(x2, 5.223_977_6e-3);
+    let s = s.mul_add(x2, -2.686_617_1e-2);
+    let s = s.mul_add(x2, 1.128_379_2e-1);
+    let s = s.mul_add(x2, -3.761_263_9e-1);
+    let s = s.mul_add(x2, std::f32::consts::FRAC_2_SQRT_PI);
     let small = x * s;
     // A&S 7.1.26.
     let t = 1.0 / (1.0 + 0.327_591_1 * a);
     let poly = 1.061_405_4_f32;
-    let poly = poly * t - 1.453_152_1;
-    let poly = poly * t + 1.421_413_8;
-    let poly = poly * t - 0.284_496_74;
-    let poly = poly * t + 0.254_829_6;
-    let large = 1.0 - poly * t * exp(-a * a);
+    let poly = poly.mul_add(t, -1.453_152_1);
+    let poly = poly.mul_add(t, 1.421_413_8);
+    let poly = poly.mul_add(t, -0.284_496_74);
+    let poly = poly.mul_add(t, 0.254_829_6);
+    let large = (-poly * t).mul_add(exp(-a * a), 1.0);
     let large = large.copysign(x);
     if a < 0.5 { small } else { large }
 }
