@@ -58,7 +58,11 @@ fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
     c.with_variant(variant).unwrap()
 }
 
+/// The device RNG is global: tests running side by side must not interleave seed and draws.
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn random_model(config: &ModelConfig, seed: u64) -> (WorldModel, Device) {
+    let _guard = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(seed);
     let model = WorldModel::new(config, &device).unwrap();
@@ -160,14 +164,14 @@ fn check(kind: ModelKind, variant: Variant, seed: u64) {
                 diff <= TOL,
                 "{kind:?}/{variant:?} predict nblocks {nblocks} per-candidate z {per_candidate}: rel diff {diff:e} (scale {scale})"
             );
-            // The comparison must be able to fail: the randomised model really moves z and
-            // really depends on the actions.
+            // The comparison must be able to fail: outputs really depend on the candidate's
+            // actions, by well over the tolerance.
             let outs = want.len() / (batch * d);
             let first = &want[..outs * d];
             let second = &want[outs * d..2 * outs * d];
             let spread = first.iter().zip(second).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
             assert!(
-                spread > 1e-2 * scale,
+                spread > 10.0 * TOL * scale,
                 "outputs barely depend on the candidate ({spread})"
             );
         }
