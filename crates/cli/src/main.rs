@@ -19,6 +19,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// End to end on Two-Room: collect, train LeWM and Fast-LeWM (tiny), evaluate, compare.
+    Demo(commands::demo::Args),
     /// Run a data policy in an environment and write a dataset.
     Collect(commands::collect::Args),
     /// Inspect a dataset.
@@ -38,6 +40,7 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => commands::demo::run(a),
         Command::Collect(a) => commands::collect::run(a),
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Bench(c) => commands::bench::run(c),

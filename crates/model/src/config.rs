@@ -175,19 +175,19 @@ impl ModelConfig {
             "tiny" => (
                 vit(64, 16, 96, 2, 2),
                 LewmConfig {
-                    depth: 3,
-                    heads: 8,
+                    depth: 2,
+                    heads: 4,
                     head_dim: 32,
-                    mlp_dim: 768,
+                    mlp_dim: 512,
                 },
                 FastLewmConfig {
                     state_hidden: 384,
                     prefix_depth: 2,
                     prefix_heads: 6,
                     prefix_mlp_dim: 384,
-                    predictor_depth: 3,
-                    modulation_hidden: 384,
-                    predictor_mlp_dim: 768,
+                    predictor_depth: 2,
+                    modulation_hidden: 192,
+                    predictor_mlp_dim: 512,
                 },
             ),
             other => {
@@ -198,7 +198,7 @@ impl ModelConfig {
                 });
             }
         };
-        let projector_hidden = if name == "tiny" { 1024 } else { 2048 };
+        let projector_hidden = if name == "tiny" { 512 } else { 2048 };
         let action_embedder = ActionEmbedderConfig {
             bottleneck: 10,
             hidden: if name == "tiny" { 384 } else { 768 },

@@ -1,0 +1,140 @@
+//! The pipeline commands as a user runs them: demo --quick end to end, train/eval errors.
+
+use std::process::Command;
+
+fn fastlewm(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_fastlewm"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn quick_demo_runs_end_to_end_and_writes_its_summary() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo");
+    let (code, stdout, stderr) = fastlewm(&["demo", "--quick", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stderr}");
+    for stage in ["[1/4]", "[2/4]", "[3/4]", "[4/4]", "speed-up"] {
+        assert!(stdout.contains(stage), "{stage} missing from\n{stdout}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let reports = summary.as_array().unwrap();
+    assert_eq!(reports.len(), 2);
+    assert_eq!(reports[0]["model"], "lewm");
+    assert_eq!(reports[1]["model"], "fast-lewm");
+    for r in reports {
+        for key in [
+            "success_rate",
+            "noop_success_rate",
+            "random_success_rate",
+            "episodes",
+            "per_episode",
+        ] {
+            assert!(r.get(key).is_some(), "{key}");
+        }
+        let t = &r["timing"];
+        assert!(t["cem_s"].as_f64().unwrap() >= t["dynamics_s"].as_f64().unwrap());
+        assert!(t["plans"].as_u64().unwrap() >= 2);
+    }
+    assert_eq!(reports[0]["timing"]["model_calls_per_candidate"], 5);
+    assert_eq!(reports[1]["timing"]["model_calls_per_candidate"], 1);
+    assert!(
+        std::fs::read_to_string(out.join("summary.md"))
+            .unwrap()
+            .contains("| fast-lewm |")
+    );
+    assert!(out.join("lewm/model.safetensors").is_file() && out.join("data/meta.json").is_file());
+    // Only the final directory remains: the temporary work directory was renamed.
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1);
+
+    // The trained run evaluates on its own with the eval command, and writes its JSON.
+    let json = tmp.path().join("e.json");
+    let run = out.join("fast-lewm");
+    let data = out.join("data");
+    let (code, stdout, stderr) = fastlewm(&[
+        "eval",
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--elites",
+        "2",
+        "--beta",
+        "1",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("| two-room | fast-lewm | full | 1 |"), "{stdout}");
+    assert!(json.is_file());
+}
+
+#[test]
+fn train_and_eval_reject_bad_input_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds32");
+    let ds_s = ds.to_str().unwrap();
+    assert_eq!(
+        fastlewm(&["collect", "--episodes", "3", "--image-size", "32", "--out", ds_s]).0,
+        0
+    );
+    let run = tmp.path().join("run");
+    let (code, _, err) = fastlewm(&[
+        "train",
+        "--data",
+        ds_s,
+        "--preset",
+        "tiny",
+        "--out",
+        run.to_str().unwrap(),
+        "--steps",
+        "1",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("meta.json") && err.contains("32 px"), "{err}");
+    let (code, _, err) = fastlewm(&["train", "--data", ds_s, "--preset", "huge", "--out", "x"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("unknown preset `huge`"), "{err}");
+    let (code, _, err) = fastlewm(&[
+        "train",
+        "--data",
+        ds_s,
+        "--model",
+        "lewm",
+        "--variant",
+        "terminal-only",
+        "--out",
+        "x",
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("fast-lewm only"), "{err}");
+    let (code, _, err) = fastlewm(&["eval", "--run", "nowhere", "--data", ds_s]);
+    assert_eq!(code, 1);
+    assert!(err.contains("nowhere/config.json"), "{err}");
+    let (code, out, _) = fastlewm(&[
+        "model-info",
+        "--model",
+        "lewm",
+        "--preset",
+        "paper",
+        "--action-dim",
+        "2",
+    ]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["total"], 18_034_478);
+}
