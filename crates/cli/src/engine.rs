@@ -1,53 +1,81 @@
-//! The burn world model behind the planner's [`PlanningModel`] interface: loads a run
-//! directory and runs inference on the CPU device (eval mode: BatchNorm running stats, no
-//! dropout).
+//! Loading a run for planning, through the fused CPU engine (default) or burn's forward.
 
 use std::path::Path;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
-use fastlewm_model::{ModelKind, Variant, WorldModel, frames_tensor};
+use fastlewm_engine::Engine;
+use fastlewm_model::{ModelConfig, ModelKind, Variant, WorldModel, frames_tensor};
 use fastlewm_plan::PlanningModel;
 use fastlewm_train::{RunConfig, RunDir, cpu_device};
 
-pub struct BurnEngine {
-    pub model: WorldModel,
-    pub run: RunConfig,
-    device: Device,
+/// Which inference path the planner runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EngineKind {
+    /// The fused fp32 CPU engine (crates/engine).
+    Fused,
+    /// burn's own forward on the flex backend (the reference).
+    Burn,
 }
 
-impl BurnEngine {
-    /// Loads `RUN/config.json` and `RUN/model.safetensors`.
-    pub fn load(run_dir: &Path) -> anyhow::Result<Self> {
-        let dir = RunDir::new(run_dir);
-        let run = dir.read_config()?;
-        let device = cpu_device();
-        let model = WorldModel::load(&run.model, &dir.weights(), &device)?;
-        Ok(BurnEngine { model, run, device })
+impl EngineKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Fused => "fastlewm",
+            EngineKind::Burn => "burn",
+        }
     }
+}
 
-    /// A freshly initialised model (benchmarks on random weights).
-    pub fn fresh(run: RunConfig, seed: u64) -> anyhow::Result<Self> {
-        let device = cpu_device();
-        device.seed(seed);
-        let model = WorldModel::new(&run.model, &device)?;
-        Ok(BurnEngine { model, run, device })
-    }
+/// (model, variant) names as reports print them.
+pub fn model_names(c: &ModelConfig) -> (&'static str, &'static str) {
+    let kind = match c.kind {
+        ModelKind::Lewm => "lewm",
+        ModelKind::FastLewm => "fast-lewm",
+    };
+    let variant = match c.variant {
+        Variant::Full => "full",
+        Variant::TerminalOnly => "terminal-only",
+        Variant::NoStateToken => "no-state-token",
+        Variant::LongAction => "long-action",
+    };
+    (kind, variant)
+}
 
-    pub fn names(&self) -> (&'static str, &'static str) {
-        let kind = match self.run.model.kind {
-            ModelKind::Lewm => "lewm",
-            ModelKind::FastLewm => "fast-lewm",
-        };
-        let variant = match self.run.model.variant {
-            Variant::Full => "full",
-            Variant::TerminalOnly => "terminal-only",
-            Variant::NoStateToken => "no-state-token",
-            Variant::LongAction => "long-action",
-        };
-        (kind, variant)
-    }
+/// A run's config with its model on the chosen engine.
+pub struct LoadedRun {
+    pub run: RunConfig,
+    pub model: Box<dyn PlanningModel>,
+}
+
+/// Wraps a burn model (plain device, eval mode) in the chosen engine.
+pub fn planning_model(model: WorldModel, kind: EngineKind) -> anyhow::Result<Box<dyn PlanningModel>> {
+    Ok(match kind {
+        EngineKind::Fused => Box::new(Engine::from_model(&model)?),
+        EngineKind::Burn => Box::new(BurnEngine {
+            model,
+            device: cpu_device(),
+        }),
+    })
+}
+
+/// Loads `RUN/config.json` and `RUN/model.safetensors` onto `kind`.
+pub fn load_run(run_dir: &Path, kind: EngineKind) -> anyhow::Result<LoadedRun> {
+    let dir = RunDir::new(run_dir);
+    let run = dir.read_config()?;
+    let model = WorldModel::load(&run.model, &dir.weights(), &cpu_device())?;
+    Ok(LoadedRun {
+        model: planning_model(model, kind)?,
+        run,
+    })
+}
+
+/// burn's forward behind the planner interface.
+pub struct BurnEngine {
+    model: WorldModel,
+    device: Device,
 }
 
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -59,27 +87,26 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 
 impl PlanningModel for BurnEngine {
     fn latent_dim(&self) -> usize {
-        self.run.model.latent_dim
+        self.model.config().latent_dim
     }
 
     fn block_dim(&self) -> usize {
-        self.run.model.frameskip * self.run.model.action_dim
+        self.model.config().frameskip * self.model.config().action_dim
     }
 
     fn image_size(&self) -> usize {
-        self.run.model.encoder.image_size
+        self.model.config().encoder.image_size
     }
 
     fn model_calls_per_candidate(&self, blocks: usize) -> usize {
-        match (self.run.model.kind, self.run.model.variant) {
-            (ModelKind::FastLewm, _) => 1,
-            (ModelKind::Lewm, Variant::LongAction) => blocks / self.blocks_per_output(),
-            (ModelKind::Lewm, _) => blocks,
+        match self.model.config().kind {
+            ModelKind::FastLewm => 1,
+            ModelKind::Lewm => blocks / self.blocks_per_output(),
         }
     }
 
     fn blocks_per_output(&self) -> usize {
-        self.run.model.block_steps() / self.run.model.frameskip
+        self.model.config().block_steps() / self.model.config().frameskip
     }
 
     fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {

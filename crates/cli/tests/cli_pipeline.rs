@@ -80,6 +80,14 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| two-room | fast-lewm | full | 1 |"), "{stdout}");
     assert!(json.is_file());
+    // The burn fallback plans through the same interface.
+    let lewm = out.join("lewm");
+    let (code, stdout, stderr) = fastlewm(&[
+        "eval", "--run", lewm.to_str().unwrap(), "--data", data.to_str().unwrap(), "--episodes", "1",
+        "--samples", "10", "--iterations", "2", "--elites", "2", "--engine", "burn",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("| two-room | lewm | full | 0 |"), "{stdout}");
 }
 
 #[test]

@@ -2,11 +2,10 @@ use std::time::Instant;
 
 use fastlewm_data::ActionStats;
 use fastlewm_env::{RgbImage, make_env, make_policy};
-use fastlewm_model::{ModelConfig, ModelKind};
+use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_plan::{CemConfig, Planner};
-use fastlewm_train::{RunConfig, TrainConfig};
 
-use crate::engine::BurnEngine;
+use crate::engine::{EngineKind, model_names, planning_model};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -33,6 +32,9 @@ pub enum Command {
         samples: usize,
         #[arg(long, default_value_t = 30)]
         iterations: usize,
+        /// Engines to time, in this order.
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "fused,burn")]
+        engine: Vec<EngineKind>,
         /// Write the measurements as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -52,8 +54,9 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             repeats,
             samples,
             iterations,
+            engine,
             json,
-        } => bench_plan(&preset, repeats, samples, iterations, json.as_deref()),
+        } => bench_plan(&preset, &engine, repeats, samples, iterations, json.as_deref()),
     }
 }
 
@@ -91,88 +94,99 @@ fn bench_env(name: &str, sizes: &[usize], steps: usize, repeats: usize) -> anyho
     Ok(())
 }
 
-/// Median, min and max of a sample.
-fn spread(mut v: Vec<f64>) -> (f64, f64, f64) {
-    v.sort_by(|a, b| a.total_cmp(b));
-    (v[v.len() / 2], v[0], v[v.len() - 1])
-}
-
 fn bench_plan(
     preset: &str,
+    engines: &[EngineKind],
     repeats: usize,
     samples: usize,
     iterations: usize,
     json: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
     let a = 2;
+    let peak = 332.8;
     let mut results = Vec::new();
+    println!(
+        "| model | engine | dynamics / plan (s) | [min, max] | CEM / plan (s) | GFLOP / iteration | GFLOP/s | % of fp32 peak |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for kind in [ModelKind::Lewm, ModelKind::FastLewm] {
-        let model = ModelConfig::preset(preset, kind, a)?;
-        let s = model.encoder.image_size;
-        let run = RunConfig {
-            format_version: fastlewm_train::run::RUN_FORMAT_VERSION,
-            model,
-            env: "two-room".into(),
-            image_size: s,
-            action_dim: a,
-            action_stats: ActionStats {
-                mean: vec![0.0; a],
-                std: vec![1.0; a],
-            },
-            dataset: String::new(),
-            train: TrainConfig::paper_defaults(1, 1, 0),
-            created_by: String::new(),
-        };
-        let mut engine = BurnEngine::fresh(run, 0)?;
+        let config = ModelConfig::preset(preset, kind, a)?;
+        let s = config.encoder.image_size;
+        let device = fastlewm_train::cpu_device();
+        device.seed(0);
+        // Random weights everywhere (AdaLN-zero layers too), so every engine does real work.
+        let model = fastlewm_engine::randomise(WorldModel::new(&config, &device)?, 0.05);
+        let flops = fastlewm_engine::dynamics_flops(&config, samples, 5);
         let planner = Planner {
             cem: CemConfig {
                 samples,
                 iterations,
+                elites: 30.min(samples),
                 ..Default::default()
             },
             beta: 0.0,
             frameskip: 5,
-            stats: engine.run.action_stats.clone(),
+            stats: ActionStats {
+                mean: vec![0.0; a],
+                std: vec![1.0; a],
+            },
         };
         let mut env = make_env("two-room")?;
         env.reset(1);
         let frame = env.render(s, s).data;
         env.reset(2);
         let goal_frame = env.render(s, s).data;
-        let goal = fastlewm_plan::PlanningModel::encode(&mut engine, &goal_frame, 1);
-        let (mut dyn_s, mut total_s) = (Vec::new(), Vec::new());
-        for r in 0..repeats.max(1) + 1 {
-            let (_, t) = planner.plan(&mut engine, &frame, &goal, r as u64)?;
-            if r > 0 {
-                dyn_s.push(t.dynamics.as_secs_f64());
-                total_s.push(t.total.as_secs_f64());
-            }
+        for &engine in engines {
+            let mut m = planning_model(model.clone(), engine)?;
+            let goal = m.encode(&goal_frame, 1);
+            let t = fastlewm_engine::time_plan(m.as_mut(), &planner, &frame, &goal, repeats)?;
+            let gflop = match engine {
+                EngineKind::Fused => flops.executed,
+                EngineKind::Burn => flops.reference,
+            } / 1e9;
+            let gflops = gflop * iterations as f64 / t.dynamics_s;
+            let name = model_names(&config).0;
+            println!(
+                "| {name} | {} | {:.3} | [{:.3}, {:.3}] | {:.3} | {gflop:.2} | {gflops:.0} | {:.0}% |",
+                engine.name(),
+                t.dynamics_s,
+                t.dynamics_min_s,
+                t.dynamics_max_s,
+                t.total_s,
+                100.0 * gflops / peak
+            );
+            results.push(serde_json::json!({
+                "model": name, "engine": engine.name(), "preset": preset,
+                "plan_s_median": t.total_s, "iteration_s_median": t.total_s / iterations as f64,
+                "dynamics_s_median": t.dynamics_s, "dynamics_s_min": t.dynamics_min_s, "dynamics_s_max": t.dynamics_max_s,
+                "gflop_per_iteration": gflop, "gflops": gflops, "samples": samples, "iterations": iterations,
+                "repeats": t.repeats, "model_calls_per_candidate": m.model_calls_per_candidate(5),
+            }));
         }
-        let name = engine.names().0;
-        let (d, dmin, dmax) = spread(dyn_s);
-        let (c, cmin, cmax) = spread(total_s);
-        let calls = fastlewm_plan::PlanningModel::model_calls_per_candidate(&engine, 5);
-        println!(
-            "{name:<9} preset {preset}: dynamics {:.3} s [{:.3}, {:.3}], CEM {:.3} s [{:.3}, {:.3}] per plan ({samples} x {iterations}), {calls} calls/candidate",
-            d, dmin, dmax, c, cmin, cmax
-        );
-        results.push(serde_json::json!({
-            "model": name, "preset": preset, "samples": samples, "iterations": iterations,
-            "dynamics_s_median": d, "dynamics_s_min": dmin, "dynamics_s_max": dmax,
-            "cem_s_median": c, "cem_s_min": cmin, "cem_s_max": cmax,
-            "model_calls_per_candidate": calls, "engine": "burn-flex", "repeats": repeats,
-        }));
     }
-    let ratio_dyn = results[0]["dynamics_s_median"].as_f64().unwrap_or(0.0)
-        / results[1]["dynamics_s_median"].as_f64().unwrap_or(1.0);
-    let ratio_cem =
-        results[0]["cem_s_median"].as_f64().unwrap_or(0.0) / results[1]["cem_s_median"].as_f64().unwrap_or(1.0);
-    println!(
-        "Fast-LeWM speed-up over LeWM: dynamics {ratio_dyn:.2}x, CEM {ratio_cem:.2}x (paper: 3.9x dynamics on an RTX 4090)"
-    );
+    for &engine in engines {
+        let pick = |model: &str| {
+            results
+                .iter()
+                .find(|r| r["model"] == model && r["engine"] == engine.name())
+                .map(|r| {
+                    (
+                        r["dynamics_s_median"].as_f64().unwrap_or(f64::NAN),
+                        r["plan_s_median"].as_f64().unwrap_or(f64::NAN),
+                    )
+                })
+        };
+        if let (Some(l), Some(f)) = (pick("lewm"), pick("fast-lewm")) {
+            println!(
+                "{}: Fast-LeWM / LeWM speed-up per plan: dynamics {:.2}x, CEM {:.2}x (paper, RTX 4090: 3.9x dynamics)",
+                engine.name(),
+                l.0 / f.0,
+                l.1 / f.1
+            );
+        }
+    }
     if let Some(path) = json {
-        let out = serde_json::json!({ "results": results, "speedup_dynamics": ratio_dyn, "speedup_cem": ratio_cem });
-        crate::commands::eval::write_json(path, &out)?;
+        crate::commands::eval::write_json(path, &serde_json::json!({ "peak_gflops": peak, "results": results }))?;
     }
     Ok(())
 }

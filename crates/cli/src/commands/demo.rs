@@ -22,6 +22,9 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Inference path for planning.
+    #[arg(long, value_enum, default_value_t = crate::engine::EngineKind::Fused)]
+    pub engine: crate::engine::EngineKind,
     /// A much smaller run (seconds), for tests: fewer episodes, steps and CEM samples.
     #[arg(long)]
     pub quick: bool,
@@ -177,6 +180,7 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
             samples: r.samples,
             iterations: r.iterations,
             elites: r.elites,
+            engine: a.engine,
             out: None,
         };
         let report = eval::evaluate_run(&args)?;

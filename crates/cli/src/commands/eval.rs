@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 use fastlewm_data::Dataset;
 use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
 
-use crate::engine::BurnEngine;
+use crate::engine::{EngineKind, load_run, model_names};
 use crate::progress::bar;
 
 #[derive(clap::Args, Clone)]
@@ -31,6 +31,9 @@ pub struct Args {
     pub iterations: usize,
     #[arg(long, default_value_t = 30)]
     pub elites: usize,
+    /// Inference path: the fused CPU engine, or burn's forward.
+    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
+    pub engine: EngineKind,
     /// Where to write the JSON report.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -39,13 +42,14 @@ pub struct Args {
 /// Evaluates a run with the protocol; shared by `eval` and `demo`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;
-    let mut engine = BurnEngine::load(&a.run)?;
+    let loaded = load_run(&a.run, a.engine)?;
+    let (run, mut model) = (loaded.run, loaded.model);
     anyhow::ensure!(
-        engine.run.env == ds.meta.env,
+        run.env == ds.meta.env,
         "{}: dataset is {} but the run was trained on {}",
         a.data.display(),
         ds.meta.env,
-        engine.run.env
+        run.env
     );
     let planner = Planner {
         cem: CemConfig {
@@ -55,8 +59,8 @@ pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
             ..Default::default()
         },
         beta: a.beta,
-        frameskip: engine.run.model.frameskip,
-        stats: engine.run.action_stats.clone(),
+        frameskip: run.model.frameskip,
+        stats: run.action_stats.clone(),
     };
     let cfg = EvalConfig {
         episodes: a.episodes,
@@ -64,14 +68,14 @@ pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
         budget: a.budget,
         plan_seed: 0,
     };
-    let names = engine.names();
+    let names = model_names(&run.model);
     let pb = bar(a.episodes as u64, "episodes");
     pb.set_message(format!("{} {}", names.0, names.1));
     let mut progress = |done: usize, successes: usize, plan_s: f64| {
         pb.set_position(done as u64);
         pb.set_message(format!("{} successes {successes}/{done}, {plan_s:.2} s/plan", names.0));
     };
-    let report = evaluate(&mut engine, names, &planner, &ds, &cfg, &mut progress, |_, _, _| {})?;
+    let report = evaluate(model.as_mut(), names, &planner, &ds, &cfg, &mut progress, |_, _, _| {})?;
     pb.finish_and_clear();
     Ok(report)
 }
