@@ -6,6 +6,7 @@
 
 mod image;
 mod policy;
+pub mod pusht;
 mod registry;
 pub mod two_room;
 

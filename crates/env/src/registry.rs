@@ -1,13 +1,15 @@
+use crate::pusht::{PushT, PushTExpert, PushTWeak};
 use crate::two_room::{TwoRoom, TwoRoomExpert};
 use crate::{Env, EnvError, Policy, RandomPolicy};
 
 /// Every environment the registry knows, by name.
-pub const ENV_NAMES: &[&str] = &["two-room"];
+pub const ENV_NAMES: &[&str] = &["two-room", "pusht"];
 
 /// Builds an environment by registry name.
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
     match name {
         "two-room" => Ok(Box::new(TwoRoom::new())),
+        "pusht" => Ok(Box::new(PushT::new())),
         _ => Err(EnvError::UnknownEnv(name.to_string())),
     }
 }
@@ -16,6 +18,7 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
 pub fn policy_names(env: &str) -> Result<&'static [&'static str], EnvError> {
     match env {
         "two-room" => Ok(&["expert", "random"]),
+        "pusht" => Ok(&["expert", "weak", "random"]),
         _ => Err(EnvError::UnknownEnv(env.to_string())),
     }
 }
@@ -25,6 +28,8 @@ pub fn make_policy(env: &str, policy: &str, seed: u64) -> Result<Box<dyn Policy>
     let known = policy_names(env)?;
     match (env, policy) {
         ("two-room", "expert") => Ok(Box::new(TwoRoomExpert::new(seed))),
+        ("pusht", "expert") => Ok(Box::new(PushTExpert::new(seed))),
+        ("pusht", "weak") => Ok(Box::new(PushTWeak::new(seed))),
         (_, "random") => Ok(Box::new(RandomPolicy::new(seed))),
         _ => Err(EnvError::UnknownPolicy {
             env: env.to_string(),
@@ -43,7 +48,7 @@ mod tests {
         let env = make_env("two-room").unwrap();
         assert_eq!((env.name(), env.action_dim(), env.state_dim()), ("two-room", 2, 2));
         let err = make_env("three-room").err().unwrap().to_string();
-        assert_eq!(err, "unknown environment 'three-room' (known: two-room)");
+        assert_eq!(err, "unknown environment 'three-room' (known: two-room, pusht)");
         assert!(make_policy("two-room", "expert", 0).is_ok());
         assert!(make_policy("two-room", "random", 0).is_ok());
         let err = make_policy("two-room", "oracle", 0).err().unwrap().to_string();
