@@ -1,18 +1,8 @@
 //! The binary's dataset commands and their errors, run as a user would.
 
-use std::process::Command;
+mod common;
 
-fn fastlewm(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fastlewm"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::fastlewm;
 
 #[test]
 fn collect_info_noop_and_their_errors() {

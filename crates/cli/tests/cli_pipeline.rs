@@ -1,18 +1,8 @@
 //! The pipeline commands as a user runs them: demo --quick end to end, train/eval errors.
 
-use std::process::Command;
+mod common;
 
-fn fastlewm(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fastlewm"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::fastlewm;
 
 #[test]
 fn quick_demo_runs_end_to_end_and_writes_its_summary() {
@@ -83,8 +73,21 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = fastlewm(&[
-        "eval", "--run", lewm.to_str().unwrap(), "--data", data.to_str().unwrap(), "--episodes", "1",
-        "--samples", "10", "--iterations", "2", "--elites", "2", "--engine", "burn",
+        "eval",
+        "--run",
+        lewm.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--elites",
+        "2",
+        "--engine",
+        "burn",
     ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| two-room | lewm | full | 0 |"), "{stdout}");
