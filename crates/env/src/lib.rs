@@ -7,6 +7,7 @@
 mod image;
 mod policy;
 pub mod pusht;
+pub mod reacher;
 mod registry;
 pub mod two_room;
 

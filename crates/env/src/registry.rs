@@ -1,15 +1,17 @@
 use crate::pusht::{PushT, PushTExpert, PushTWeak};
+use crate::reacher::Reacher;
 use crate::two_room::{TwoRoom, TwoRoomExpert};
 use crate::{Env, EnvError, Policy, RandomPolicy};
 
 /// Every environment the registry knows, by name.
-pub const ENV_NAMES: &[&str] = &["two-room", "pusht"];
+pub const ENV_NAMES: &[&str] = &["two-room", "pusht", "reacher"];
 
 /// Builds an environment by registry name.
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
     match name {
         "two-room" => Ok(Box::new(TwoRoom::new())),
         "pusht" => Ok(Box::new(PushT::new())),
+        "reacher" => Ok(Box::new(Reacher::new())),
         _ => Err(EnvError::UnknownEnv(name.to_string())),
     }
 }
@@ -19,6 +21,7 @@ pub fn policy_names(env: &str) -> Result<&'static [&'static str], EnvError> {
     match env {
         "two-room" => Ok(&["expert", "random"]),
         "pusht" => Ok(&["expert", "weak", "random"]),
+        "reacher" => Ok(&["random"]),
         _ => Err(EnvError::UnknownEnv(env.to_string())),
     }
 }
@@ -48,9 +51,21 @@ mod tests {
         let env = make_env("two-room").unwrap();
         assert_eq!((env.name(), env.action_dim(), env.state_dim()), ("two-room", 2, 2));
         let err = make_env("three-room").err().unwrap().to_string();
-        assert_eq!(err, "unknown environment 'three-room' (known: two-room, pusht)");
+        assert_eq!(
+            err,
+            "unknown environment 'three-room' (known: two-room, pusht, reacher)"
+        );
         assert!(make_policy("two-room", "expert", 0).is_ok());
         assert!(make_policy("two-room", "random", 0).is_ok());
+        for (name, dims, first) in [("pusht", (2, 7), "expert"), ("reacher", (2, 4), "random")] {
+            let env = make_env(name).unwrap();
+            assert_eq!((env.name(), env.action_dim(), env.state_dim()), (name, dims.0, dims.1));
+            assert_eq!(policy_names(name).unwrap()[0], first);
+            for p in policy_names(name).unwrap() {
+                assert!(make_policy(name, p, 0).is_ok(), "{name}/{p}");
+            }
+        }
+        assert!(make_policy("reacher", "expert", 0).is_err());
         let err = make_policy("two-room", "oracle", 0).err().unwrap().to_string();
         assert!(
             err.contains("unknown policy 'oracle'") && err.contains("expert, random"),
