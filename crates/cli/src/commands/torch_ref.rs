@@ -1,0 +1,299 @@
+//! The PyTorch side of `bench plan --compare-torch`: a venv with torch under the project's
+//! ignored `.cache/`, and a long-lived `bench/torch/cem_bench.py --serve` process that plans on
+//! request. One process for the whole benchmark, so torch plans interleave with ours and
+//! torch.compile compiles once.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+
+use anyhow::{Context, bail};
+use fastlewm_model::ModelConfig;
+use serde::Deserialize;
+
+/// The torch engines the script runs, in the order the benchmark interleaves them.
+pub const TORCH_ENGINES: [&str; 2] = ["torch-eager", "torch-compile"];
+
+/// The source checkout this binary was built from (the script and the venv live there).
+pub fn project_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+pub fn script_path() -> PathBuf {
+    project_root().join("bench/torch/cem_bench.py")
+}
+
+pub fn venv_dir() -> PathBuf {
+    project_root().join(".cache/torch-venv")
+}
+
+fn venv_python() -> PathBuf {
+    venv_dir().join("bin/python")
+}
+
+fn imports_torch(python: &Path) -> bool {
+    Command::new(python)
+        .args(["-c", "import torch"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// A Python that can import torch without installing anything: the project venv, else the
+/// system `python3`. None when neither has torch (the tests then skip).
+#[cfg(test)]
+pub fn available_python() -> Option<PathBuf> {
+    [venv_python(), PathBuf::from("python3")]
+        .into_iter()
+        .find(|p| imports_torch(p))
+}
+
+/// Runs a setup step, turning a failure into its last line of output.
+fn setup_step(cmd: &mut Command, what: &str) -> Result<(), String> {
+    let out = cmd.output().map_err(|e| format!("{what}: {e}"))?;
+    if out.status.success() {
+        return Ok(());
+    }
+    let text = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("no output");
+    Err(format!("{what} failed ({}): {}", out.status, last.trim()))
+}
+
+/// The venv's Python, creating the venv and installing torch first when needed (one time;
+/// PyPI's default torch wheel, which brings its CUDA libraries along: several GB).
+pub fn ensure_venv() -> anyhow::Result<PathBuf> {
+    let python = venv_python();
+    if imports_torch(&python) {
+        return Ok(python);
+    }
+    let dir = venv_dir();
+    let fail = |reason: String| anyhow::anyhow!("could not set up the torch venv at {}: {reason}", dir.display());
+    if !python.exists() {
+        setup_step(
+            Command::new("python3").arg("-m").arg("venv").arg(&dir),
+            "python3 -m venv",
+        )
+        .map_err(fail)?;
+    }
+    eprintln!("installing torch into {} (one time; several GB) ...", dir.display());
+    setup_step(
+        Command::new(&python).args(["-m", "pip", "install", "--quiet", "torch", "numpy"]),
+        "pip install torch numpy",
+    )
+    .map_err(fail)?;
+    if !imports_torch(&python) {
+        return Err(fail("torch installed but `import torch` fails".into()));
+    }
+    Ok(python)
+}
+
+/// What the script reports about one of its models.
+#[derive(Clone, Debug, Deserialize)]
+pub struct TorchModel {
+    pub model: String,
+    pub parameters: BTreeMap<String, usize>,
+    pub total: usize,
+    /// Matmul/attention FLOPs of one `predict` of all candidates, counted by torch.
+    pub flop_per_iteration: f64,
+}
+
+#[derive(Deserialize)]
+struct Ready {
+    torch: String,
+    threads: usize,
+    models: Vec<TorchModel>,
+}
+
+/// One timed torch plan.
+#[derive(Clone, Debug, Deserialize)]
+pub struct TorchPlan {
+    pub plan_s: f64,
+    pub dynamics_s: f64,
+    /// How torch.compile compiled (freezing or not), for the report.
+    pub note: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Reply {
+    Plan(TorchPlan),
+    Error { error: String },
+}
+
+/// The running script.
+pub struct TorchWorker {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stdout: BufReader<ChildStdout>,
+    pub torch_version: String,
+    pub threads: usize,
+    pub models: Vec<TorchModel>,
+}
+
+/// The CEM budget both sides run.
+#[derive(Clone, Copy, Debug)]
+pub struct Budget {
+    pub samples: usize,
+    pub iterations: usize,
+    pub elites: usize,
+}
+
+impl TorchWorker {
+    /// Starts the script on `configs` (written as JSON to temporary files) and waits until it
+    /// has built the models and reported their parameter counts and FLOPs.
+    pub fn start(python: &Path, configs: &[ModelConfig], budget: Budget) -> anyhow::Result<Self> {
+        let mut paths = Vec::new();
+        for (i, c) in configs.iter().enumerate() {
+            let path = std::env::temp_dir().join(format!("fastlewm-torch-{}-{i}.json", std::process::id()));
+            std::fs::write(&path, serde_json::to_string(c)?).with_context(|| format!("{}", path.display()))?;
+            paths.push(path);
+        }
+        let script = script_path();
+        let mut cmd = Command::new(python);
+        cmd.arg(&script).arg("--serve");
+        for p in &paths {
+            cmd.arg("--config").arg(p);
+        }
+        cmd.args(["--samples", &budget.samples.to_string()])
+            .args(["--iterations", &budget.iterations.to_string()])
+            .args(["--elites", &budget.elites.to_string()])
+            .args(["--threads", "2"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("could not start {} {}", python.display(), script.display()))?;
+        let stdin = child.stdin.take();
+        let mut stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
+        let mut line = String::new();
+        let read = stdout.read_line(&mut line);
+        for p in &paths {
+            let _ = std::fs::remove_file(p);
+        }
+        if read? == 0 {
+            let status = child.wait()?;
+            bail!(
+                "{} exited ({status}) before it was ready; see its messages above",
+                script.display()
+            );
+        }
+        let ready: Ready =
+            serde_json::from_str(&line).with_context(|| format!("bad ready line from the torch script: {line}"))?;
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+            torch_version: ready.torch,
+            threads: ready.threads,
+            models: ready.models,
+        })
+    }
+
+    pub fn model(&self, name: &str) -> Option<&TorchModel> {
+        self.models.iter().find(|m| m.model == name)
+    }
+
+    /// One plan of `model` on `engine` (one of [`TORCH_ENGINES`]). `Err` carries the script's
+    /// one-line reason (e.g. torch.compile failing); a dead script is an error of its own.
+    pub fn plan(&mut self, model: &str, engine: &str, seed: u64) -> anyhow::Result<Result<TorchPlan, String>> {
+        let req = serde_json::json!({ "model": model, "engine": engine, "seed": seed });
+        let stdin = self.stdin.as_mut().context("torch script's stdin is closed")?;
+        writeln!(stdin, "{req}").context("the torch script stopped")?;
+        stdin.flush()?;
+        let mut line = String::new();
+        if self.stdout.read_line(&mut line)? == 0 {
+            bail!("the torch script stopped while planning {model} on {engine}");
+        }
+        Ok(
+            match serde_json::from_str(&line).with_context(|| format!("bad reply from the torch script: {line}"))? {
+                Reply::Plan(p) => Ok(p),
+                Reply::Error { error } => Err(error),
+            },
+        )
+    }
+}
+
+impl Drop for TorchWorker {
+    fn drop(&mut self) {
+        // Closing stdin ends the script's request loop.
+        drop(self.stdin.take());
+        let _ = self.child.wait();
+    }
+}
+
+/// Parts whose counts differ between the Rust model and the torch one, as "part: rust vs torch".
+pub fn count_mismatches(rust: &BTreeMap<String, usize>, torch: &BTreeMap<String, usize>) -> Vec<String> {
+    let names: std::collections::BTreeSet<&String> = rust.keys().chain(torch.keys()).collect();
+    names
+        .into_iter()
+        .filter_map(|n| {
+            let (r, t) = (rust.get(n), torch.get(n));
+            (r != t).then(|| format!("{n}: {} vs {}", fmt_count(r), fmt_count(t)))
+        })
+        .collect()
+}
+
+fn fmt_count(n: Option<&usize>) -> String {
+    n.map_or("absent".into(), |n| n.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fastlewm_model::{ModelKind, WorldModel};
+
+    #[test]
+    fn mismatched_counts_are_named() {
+        let rust = BTreeMap::from([("encoder".to_string(), 10), ("predictor".to_string(), 5)]);
+        let mut torch = rust.clone();
+        assert!(count_mismatches(&rust, &torch).is_empty());
+        torch.insert("predictor".into(), 6);
+        torch.insert("extra".into(), 1);
+        assert_eq!(
+            count_mismatches(&rust, &torch),
+            vec!["extra: absent vs 1".to_string(), "predictor: 5 vs 6".to_string()]
+        );
+    }
+
+    /// Runs the real script on the tiny preset when a Python with torch is around (the project
+    /// venv or the system's); CI has none and skips.
+    #[test]
+    fn torch_reference_has_our_parameter_counts_and_plans() {
+        let Some(python) = available_python() else {
+            eprintln!(
+                "note: no Python with torch (`fastlewm bench plan --compare-torch` creates .cache/torch-venv); skipped"
+            );
+            return;
+        };
+        let device = fastlewm_train::cpu_device();
+        let configs: Vec<ModelConfig> = [ModelKind::Lewm, ModelKind::FastLewm]
+            .into_iter()
+            .map(|k| ModelConfig::preset("tiny", k, 2).unwrap())
+            .collect();
+        let budget = Budget {
+            samples: 8,
+            iterations: 2,
+            elites: 3,
+        };
+        let mut worker = TorchWorker::start(&python, &configs, budget).unwrap();
+        for (config, name) in configs.iter().zip(["lewm", "fast-lewm"]) {
+            let rust = WorldModel::new(config, &device).unwrap().parameter_counts();
+            let torch = worker.model(name).unwrap().clone();
+            assert_eq!(
+                count_mismatches(&rust.parts, &torch.parameters),
+                Vec::<String>::new(),
+                "{name}"
+            );
+            assert_eq!(torch.total, rust.total);
+            assert!(torch.flop_per_iteration > 0.0);
+            let plan = worker.plan(name, "torch-eager", 1).unwrap().unwrap();
+            assert!(
+                plan.plan_s > 0.0 && plan.dynamics_s > 0.0 && plan.dynamics_s <= plan.plan_s,
+                "{plan:?}"
+            );
+        }
+    }
+}
