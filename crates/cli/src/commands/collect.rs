@@ -10,9 +10,10 @@ pub struct Args {
     /// Environment name (two-room).
     #[arg(long, default_value = "two-room")]
     env: String,
-    /// Data policy (two-room: expert, random).
-    #[arg(long, default_value = "expert")]
-    policy: String,
+    /// Data policy (default: the env's own; two-room: expert, random; pusht: expert, weak,
+    /// random; reacher: random).
+    #[arg(long)]
+    policy: Option<String>,
     #[arg(long, default_value_t = 1000)]
     episodes: usize,
     /// Frames are rendered directly at this size (square).
@@ -32,9 +33,13 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    let policy = match a.policy {
+        Some(p) => p,
+        None => fastlewm_env::policy_names(&a.env).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?[0].into(),
+    };
     let cfg = CollectConfig {
         env: a.env,
-        policy: a.policy,
+        policy,
         episodes: a.episodes,
         image_size: a.image_size,
         seed: a.seed,
