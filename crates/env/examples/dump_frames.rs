@@ -8,7 +8,7 @@ use fastlewm_env::{make_env, make_policy, policy_names};
 
 fn main() -> std::io::Result<()> {
     let out = std::env::args().nth(1).unwrap_or_else(|| ".".into());
-    for name in ["pusht", "reacher"] {
+    for name in ["pusht", "reacher", "cube"] {
         let mut env = make_env(name).expect("env");
         let mut policy = make_policy(name, policy_names(name).expect("policies")[0], 1).expect("policy");
         env.reset(1);

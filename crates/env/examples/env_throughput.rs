@@ -9,7 +9,7 @@ use fastlewm_env::{RgbImage, make_env, make_policy, policy_names};
 fn main() {
     let steps: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(2000);
     println!("env        size  steps/s (step + render, median of 5 x {steps} steps, default policy excluded)");
-    for name in ["two-room", "pusht", "reacher"] {
+    for name in ["two-room", "pusht", "reacher", "cube"] {
         for size in [64usize, 224] {
             let mut env = make_env(name).expect("registered env");
             let policy_name = policy_names(name).expect("policies")[0];

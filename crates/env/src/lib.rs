@@ -4,6 +4,7 @@
 //! [`make_policy`] builds one of its data-collection policies. Nothing here depends on
 //! the ML stack, so datasets can be produced and tested without compiling burn.
 
+pub mod cube;
 mod image;
 mod policy;
 pub mod pusht;
