@@ -81,9 +81,9 @@ fn main() {
             env.step(&a).expect("step");
             if oracle.placements == 1 && steps_to_first.len() == first {
                 steps_to_first.push(t + 1);
-                first += 1;
             }
         }
+        first = steps_to_first.len();
         placements += oracle.placements;
     }
     println!(
@@ -108,6 +108,12 @@ fn main() {
     let t = Instant::now();
     collect(&cfg, |_, _| {}).expect("collect");
     let ds = Dataset::open(&dir).expect("dataset");
+    println!(
+        "collected: {} rows in {} episodes ({:.1} rows per episode; 201 = the full 200 steps, fewer = stopped at the reset goal)",
+        ds.len(),
+        ds.episodes(),
+        ds.len() as f64 / ds.episodes() as f64
+    );
     let probe = make_env("cube").expect("cube");
     let (solved, total) = noop_share(&ds, |s, g| probe.is_success(s, g));
     println!(
