@@ -138,7 +138,20 @@ fn finger_poses(hand: &Hand) -> [Pose; 3] {
 
 /// Simulates one control period: the hand tracks `cmd` for [`SUBSTEPS`] physics steps
 /// while the cube reacts. Returns the new hand, cube and grasp.
-pub fn simulate(mut hand: Hand, cube: CubeBody, grasp: Grasp, cmd: &Command) -> (Hand, CubeBody, Grasp) {
+pub fn simulate(hand: Hand, cube: CubeBody, grasp: Grasp, cmd: &Command) -> (Hand, CubeBody, Grasp) {
+    simulate_with(hand, cube, grasp, cmd, true, SQUEEZE)
+}
+
+/// [`simulate`] with the attach fallback switched on or off and another pad squeeze (to
+/// measure a friction-only grasp).
+pub fn simulate_with(
+    mut hand: Hand,
+    cube: CubeBody,
+    grasp: Grasp,
+    cmd: &Command,
+    attach: bool,
+    squeeze: f64,
+) -> (Hand, CubeBody, Grasp) {
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, 0.0, GRAVITY);
     world.integration_parameters.dt = PHYSICS_DT as f32;
@@ -181,7 +194,10 @@ pub fn simulate(mut hand: Hand, cube: CubeBody, grasp: Grasp, cmd: &Command) -> 
     for _ in 0..SUBSTEPS {
         // The cube stops the fingers, unless they were already inside its width when it
         // came between them (a closed hand lowered onto it): then rapier pushes it away.
-        let limit = max_opening(&hand, &cube);
+        let limit = match cube_in_hand(&hand, &cube) {
+            Some((_, half_x)) => opening_of(2.0 * half_x - squeeze),
+            None => 1.0,
+        };
         hand.track(cmd, PHYSICS_DT, if hand.opening <= limit + 1e-4 { limit } else { 1.0 });
         // Release as soon as the pads no longer touch (the fingers opened).
         if grasp == Grasp::Held && !pads_touch(&hand, &cube) {
@@ -192,7 +208,7 @@ pub fn simulate(mut hand: Hand, cube: CubeBody, grasp: Grasp, cmd: &Command) -> 
             let r = body.translation() - vec3(hand.pos);
             body.set_linvel(vec3(hand.vel) + w.cross(r), true);
             body.set_angvel(w, true);
-        } else if grasp == Grasp::Free && pads_touch(&hand, &cube) && cmd.opening >= hand.opening {
+        } else if attach && grasp == Grasp::Free && pads_touch(&hand, &cube) && cmd.opening >= hand.opening {
             grasp = Grasp::Held;
             in_hand = hand_pose(&hand).inverse() * Pose::from_parts(vec3(cube.pos), rot_of(cube.quat));
             world.bodies[cube_h].set_body_type(RigidBodyType::KinematicPositionBased, true);

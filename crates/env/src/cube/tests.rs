@@ -263,3 +263,25 @@ fn the_gripper_shadow_moves_with_its_height() {
     // The light travels toward -x (away from the camera: up the image) and +y (right).
     assert!(high[1] < low[1] - 3.0 && high[0] > low[0] + 3.0, "{low:?} -> {high:?}");
 }
+
+/// Why the attach fallback exists: with it switched off, kinematic pads that squeeze the
+/// cube (by 1 to 8 mm) squirt it sideways and lifting leaves it on the floor.
+#[test]
+fn without_the_fallback_kinematic_pads_do_not_hold_the_cube() {
+    for squeeze in [0.001, 0.004, 0.008] {
+        let start = resting_cube([0.42, 0.05], 0.2);
+        let (mut hand, mut cube, mut grasp) = (hand_at(start.pos, 0.2, 0.0), start, Grasp::Free);
+        let close = [[0.0, 0.0, 0.0, 0.0, 1.0]; 4];
+        let lift = [[0.0, 0.0, 1.0, 0.0, 1.0]; 6];
+        for a in close.into_iter().chain(lift) {
+            let cmd = Command::from_action(&hand, a);
+            (hand, cube, grasp) = physics::simulate_with(hand, cube, grasp, &cmd, false, squeeze);
+        }
+        assert_eq!(grasp, Grasp::Free);
+        assert!(
+            hand.pos[2] > 0.2 && cube.pos[2] < CUBE_HALF + 2e-3,
+            "{squeeze}: {:?}",
+            cube.pos
+        );
+    }
+}
