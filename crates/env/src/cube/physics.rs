@@ -109,10 +109,11 @@ pub fn cube_in_hand(hand: &Hand, cube: &CubeBody) -> Option<([f64; 3], f64)> {
     between.then_some((local, half_x))
 }
 
-/// The largest opening the fingers can reach before the cube between them stops them.
-pub fn max_opening(hand: &Hand, cube: &CubeBody) -> f64 {
+/// The largest opening the fingers can reach before the cube between them stops them, when
+/// they may press `squeeze` into it.
+pub fn max_opening(hand: &Hand, cube: &CubeBody, squeeze: f64) -> f64 {
     match cube_in_hand(hand, cube) {
-        Some((_, half_x)) => opening_of(2.0 * half_x - SQUEEZE),
+        Some((_, half_x)) => opening_of(2.0 * half_x - squeeze),
         None => 1.0,
     }
 }
@@ -194,10 +195,7 @@ pub fn simulate_with(
     for _ in 0..SUBSTEPS {
         // The cube stops the fingers, unless they were already inside its width when it
         // came between them (a closed hand lowered onto it): then rapier pushes it away.
-        let limit = match cube_in_hand(&hand, &cube) {
-            Some((_, half_x)) => opening_of(2.0 * half_x - squeeze),
-            None => 1.0,
-        };
+        let limit = max_opening(&hand, &cube, squeeze);
         hand.track(cmd, PHYSICS_DT, if hand.opening <= limit + 1e-4 { limit } else { 1.0 });
         // Release as soon as the pads no longer touch (the fingers opened).
         if grasp == Grasp::Held && !pads_touch(&hand, &cube) {
