@@ -30,6 +30,8 @@ enum Command {
     Train(commands::train::Args),
     /// Plan with a trained run on a dataset's start/goal pairs (LeWM's protocol).
     Eval(commands::eval::Args),
+    /// Open-loop latent error vs horizon for one or more runs (JSON, CSV, PNG, SVG).
+    Openloop(commands::openloop::Args),
     /// Parameter counts per module, as JSON.
     ModelInfo(commands::model_info::Args),
     /// Benchmarks (environment step + render throughput).
@@ -46,6 +48,7 @@ fn main() {
         Command::Bench(c) => commands::bench::run(c),
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Openloop(a) => commands::openloop::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
     };
     if let Err(e) = result {

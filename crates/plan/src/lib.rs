@@ -5,6 +5,7 @@ pub mod cem;
 pub mod cost;
 mod error;
 pub mod eval;
+pub mod exact;
 mod model;
 pub mod mpc;
 

@@ -4,5 +4,6 @@ pub mod dataset;
 pub mod demo;
 pub mod eval;
 pub mod model_info;
+pub mod openloop;
 pub mod torch_ref;
 pub mod train;

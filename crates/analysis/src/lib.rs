@@ -1,0 +1,10 @@
+//! The paper's analyses (SPEC §6) over any [`fastlewm_plan::PlanningModel`]: open-loop
+//! latent error curves with least-squares slopes, and their charts.
+
+pub mod fit;
+pub mod openloop;
+pub mod plot;
+
+pub use fit::{LineFit, fit_line};
+pub use openloop::{Curve, OpenLoopConfig, open_loop, start_rows, to_csv};
+pub use plot::write_chart;
