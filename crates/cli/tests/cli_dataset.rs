@@ -41,7 +41,11 @@ fn collect_info_noop_and_their_errors() {
 
     let (code, _, err) = fastlewm(&["collect", "--env", "mars", "--episodes", "2", "--out", "x"]);
     assert_eq!(code, 1);
-    assert!(err.trim().starts_with("error: x: unknown environment 'mars' (known: two-room"), "{err}");
+    assert!(
+        err.trim()
+            .starts_with("error: x: unknown environment 'mars' (known: two-room"),
+        "{err}"
+    );
     assert_eq!(err.lines().count(), 1);
 
     std::fs::remove_file(ds.join("step_idx.npy")).unwrap();
