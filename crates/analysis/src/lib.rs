@@ -1,9 +1,11 @@
 //! The paper's analyses (SPEC §6) over any [`fastlewm_plan::PlanningModel`]: open-loop
-//! latent error curves with least-squares slopes, and their charts.
+//! latent error curves with least-squares slopes, their charts, and linear / MLP probes of
+//! the frozen encoder.
 
 pub mod fit;
 pub mod openloop;
 pub mod plot;
+pub mod probe;
 
 pub use fit::{LineFit, fit_line};
 pub use openloop::{Curve, OpenLoopConfig, open_loop, start_rows, to_csv};

@@ -32,6 +32,8 @@ enum Command {
     Eval(commands::eval::Args),
     /// Open-loop latent error vs horizon for one or more runs (JSON, CSV, PNG, SVG).
     Openloop(commands::openloop::Args),
+    /// Linear and MLP probes of the frozen encoder for physical properties (PushT, ...).
+    Probe(commands::probe::Args),
     /// Parameter counts per module, as JSON.
     ModelInfo(commands::model_info::Args),
     /// Benchmarks (environment step + render throughput).
@@ -49,6 +51,7 @@ fn main() {
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Openloop(a) => commands::openloop::run(a),
+        Command::Probe(a) => commands::probe::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
     };
     if let Err(e) = result {

@@ -70,6 +70,35 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| two-room | fast-lewm | full | 1 |"), "{stdout}");
     assert!(json.is_file());
+    // Probes and open-loop curves of the trained runs.
+    let (code, stdout, stderr) = fastlewm(&[
+        "probe",
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--max-rows",
+        "200",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("| agent location |"), "{stdout}");
+    let ol = tmp.path().join("ol");
+    let (code, stdout, stderr) = fastlewm(&[
+        "openloop",
+        "--run",
+        out.join("lewm").to_str().unwrap(),
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        ol.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("least squares"), "{stdout}");
+    for f in ["openloop.json", "openloop.csv", "openloop.png", "openloop.svg"] {
+        assert!(ol.join(f).is_file(), "{f}");
+    }
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = fastlewm(&[

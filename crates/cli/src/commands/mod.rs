@@ -5,5 +5,6 @@ pub mod demo;
 pub mod eval;
 pub mod model_info;
 pub mod openloop;
+pub mod probe;
 pub mod torch_ref;
 pub mod train;
