@@ -21,7 +21,7 @@ use std::f64::consts::PI;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_len};
+use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 pub use controller::{Command, Hand, WORKSPACE};
 pub use oracle::CubeOracle;
 pub use physics::{CUBE_HALF, CubeBody, Grasp, pads_touch};
@@ -207,14 +207,7 @@ impl Cube {
 }
 
 fn check_state(v: &[f32], what: &'static str) -> Result<[f32; STATE_DIM], EnvError> {
-    check_len(NAME, v, STATE_DIM, |env, expected, got| EnvError::StateLength {
-        env,
-        expected,
-        got,
-    })?;
-    if !v.iter().all(|x| x.is_finite()) {
-        return Err(EnvError::NonFinite { env: NAME, what });
-    }
+    crate::check_state(NAME, v, STATE_DIM, what)?;
     Ok(std::array::from_fn(|i| v[i]))
 }
 
@@ -285,17 +278,7 @@ impl Env for Cube {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError> {
-        check_len(NAME, action, 5, |env, expected, got| EnvError::ActionLength {
-            env,
-            expected,
-            got,
-        })?;
-        if !action.iter().all(|x| x.is_finite()) {
-            return Err(EnvError::NonFinite {
-                env: NAME,
-                what: "action",
-            });
-        }
+        check_action(NAME, action, 5)?;
         let a: [f64; 5] = std::array::from_fn(|i| (action[i] as f64).clamp(-1.0, 1.0));
         let scene = self.scene();
         let cmd = Command::from_action(&scene.hand, a);

@@ -94,14 +94,32 @@ pub trait Env: Send {
     fn is_success(&self, state: &[f32], goal_state: &[f32]) -> bool;
 }
 
-pub(crate) fn check_len(
-    env: &'static str,
-    v: &[f32],
-    expected: usize,
-    err: fn(&'static str, usize, usize) -> EnvError,
-) -> Result<(), EnvError> {
+/// Rejects a state (or goal state) of the wrong length or with a non-finite value.
+pub(crate) fn check_state(env: &'static str, v: &[f32], expected: usize, what: &'static str) -> Result<(), EnvError> {
     if v.len() != expected {
-        return Err(err(env, expected, v.len()));
+        return Err(EnvError::StateLength {
+            env,
+            expected,
+            got: v.len(),
+        });
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(EnvError::NonFinite { env, what });
+    }
+    Ok(())
+}
+
+/// Rejects an action of the wrong length or with a non-finite value.
+pub(crate) fn check_action(env: &'static str, v: &[f32], expected: usize) -> Result<(), EnvError> {
+    if v.len() != expected {
+        return Err(EnvError::ActionLength {
+            env,
+            expected,
+            got: v.len(),
+        });
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(EnvError::NonFinite { env, what: "action" });
     }
     Ok(())
 }

@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 pub use expert::{PushTExpert, PushTWeak};
 pub use physics::Scene;
 
-use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_len};
+use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 
 /// Side of the square world, px.
 pub const WORLD: f64 = 512.0;
@@ -91,14 +91,7 @@ pub fn pusht_success(state: &[f64], goal: &[f64]) -> bool {
 }
 
 fn check_state(v: &[f32], what: &'static str) -> Result<[f64; STATE_DIM], EnvError> {
-    check_len(NAME, v, STATE_DIM, |env, expected, got| EnvError::StateLength {
-        env,
-        expected,
-        got,
-    })?;
-    if !v.iter().all(|x| x.is_finite()) {
-        return Err(EnvError::NonFinite { env: NAME, what });
-    }
+    crate::check_state(NAME, v, STATE_DIM, what)?;
     Ok(std::array::from_fn(|i| v[i] as f64))
 }
 
@@ -202,17 +195,7 @@ impl Env for PushT {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError> {
-        check_len(NAME, action, 2, |env, expected, got| EnvError::ActionLength {
-            env,
-            expected,
-            got,
-        })?;
-        if !action.iter().all(|x| x.is_finite()) {
-            return Err(EnvError::NonFinite {
-                env: NAME,
-                what: "action",
-            });
-        }
+        check_action(NAME, action, 2)?;
         self.scene.env_step([action[0] as f64, action[1] as f64]);
         Ok(StepInfo {
             success: pusht_success(&self.state_f64(), &self.goal),

@@ -12,7 +12,7 @@ use std::f64::consts::PI;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_len};
+use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 use dynamics::{ARM_LENGTH, FINGER_OFFSET, JOINT_DAMPING, Links, WRIST_LIMIT, physics_step};
 
 /// Physics steps per env step.
@@ -124,14 +124,7 @@ impl Reacher {
 }
 
 fn check_state(v: &[f32], what: &'static str) -> Result<[f64; STATE_DIM], EnvError> {
-    check_len(NAME, v, STATE_DIM, |env, expected, got| EnvError::StateLength {
-        env,
-        expected,
-        got,
-    })?;
-    if !v.iter().all(|x| x.is_finite()) {
-        return Err(EnvError::NonFinite { env: NAME, what });
-    }
+    crate::check_state(NAME, v, STATE_DIM, what)?;
     Ok(std::array::from_fn(|i| v[i] as f64))
 }
 
@@ -188,17 +181,7 @@ impl Env for Reacher {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError> {
-        check_len(NAME, action, 2, |env, expected, got| EnvError::ActionLength {
-            env,
-            expected,
-            got,
-        })?;
-        if !action.iter().all(|x| x.is_finite()) {
-            return Err(EnvError::NonFinite {
-                env: NAME,
-                what: "action",
-            });
-        }
+        check_action(NAME, action, 2)?;
         for _ in 0..PHYSICS_STEPS {
             self.physics_step([action[0] as f64, action[1] as f64]);
         }

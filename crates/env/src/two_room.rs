@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::{Env, EnvError, Policy, RgbImage, StateColumn, StepInfo, check_len};
+use crate::{Env, EnvError, Policy, RgbImage, StateColumn, StepInfo, check_action, check_state};
 
 /// Side of the square world and of the reference image, in px.
 pub const WORLD: f32 = 224.0;
@@ -117,14 +117,6 @@ impl TwoRoom {
     }
 }
 
-fn check_finite(env: &'static str, v: &[f32], what: &'static str) -> Result<(), EnvError> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(())
-    } else {
-        Err(EnvError::NonFinite { env, what })
-    }
-}
-
 impl Env for TwoRoom {
     fn name(&self) -> &'static str {
         "two-room"
@@ -165,12 +157,7 @@ impl Env for TwoRoom {
     }
 
     fn set_state(&mut self, state: &[f32]) -> Result<(), EnvError> {
-        check_len("two-room", state, 2, |env, expected, got| EnvError::StateLength {
-            env,
-            expected,
-            got,
-        })?;
-        check_finite("two-room", state, "state")?;
+        check_state("two-room", state, 2, "state")?;
         self.agent = [state[0], state[1]];
         Ok(())
     }
@@ -180,23 +167,13 @@ impl Env for TwoRoom {
     }
 
     fn set_goal_state(&mut self, goal: &[f32]) -> Result<(), EnvError> {
-        check_len("two-room", goal, 2, |env, expected, got| EnvError::StateLength {
-            env,
-            expected,
-            got,
-        })?;
-        check_finite("two-room", goal, "goal state")?;
+        check_state("two-room", goal, 2, "goal state")?;
         self.target = [goal[0], goal[1]];
         Ok(())
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError> {
-        check_len("two-room", action, 2, |env, expected, got| EnvError::ActionLength {
-            env,
-            expected,
-            got,
-        })?;
-        check_finite("two-room", action, "action")?;
+        check_action("two-room", action, 2)?;
         self.agent = Self::next_position(self.agent, [action[0], action[1]]);
         Ok(StepInfo {
             success: self.is_success(&self.agent, &self.target),
