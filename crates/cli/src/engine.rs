@@ -72,6 +72,20 @@ pub fn load_run(run_dir: &Path, kind: EngineKind) -> anyhow::Result<LoadedRun> {
     })
 }
 
+/// [`load_run`] for use on `ds`: the run must have been trained on the dataset's env.
+pub fn load_run_for(run_dir: &Path, kind: EngineKind, ds: &fastlewm_data::Dataset) -> anyhow::Result<LoadedRun> {
+    let loaded = load_run(run_dir, kind)?;
+    anyhow::ensure!(
+        loaded.run.env == ds.meta.env,
+        "{}: dataset is {} but the run {} was trained on {}",
+        ds.dir.display(),
+        ds.meta.env,
+        run_dir.display(),
+        loaded.run.env
+    );
+    Ok(loaded)
+}
+
 /// burn's forward behind the planner interface.
 pub struct BurnEngine {
     model: WorldModel,

@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 use fastlewm_data::Dataset;
 use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
 
-use crate::engine::{EngineKind, load_run, model_names};
+use crate::engine::{EngineKind, load_run_for, model_names};
 use crate::progress::bar;
 
 #[derive(clap::Args, Clone)]
@@ -42,15 +42,8 @@ pub struct Args {
 /// Evaluates a run with the protocol; shared by `eval` and `demo`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;
-    let loaded = load_run(&a.run, a.engine)?;
+    let loaded = load_run_for(&a.run, a.engine, &ds)?;
     let (run, mut model) = (loaded.run, loaded.model);
-    anyhow::ensure!(
-        run.env == ds.meta.env,
-        "{}: dataset is {} but the run was trained on {}",
-        a.data.display(),
-        ds.meta.env,
-        run.env
-    );
     let planner = Planner {
         cem: CemConfig {
             samples: a.samples,

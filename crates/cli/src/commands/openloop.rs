@@ -4,7 +4,7 @@ use fastlewm_analysis::{OpenLoopConfig, open_loop, start_rows, to_csv, write_cha
 use fastlewm_data::{Dataset, split_episodes};
 
 use crate::commands::eval::write_json;
-use crate::engine::{EngineKind, load_run, model_names};
+use crate::engine::{EngineKind, load_run_for, model_names};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -35,15 +35,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ..Default::default()
     };
     for (i, run_dir) in a.run.iter().enumerate() {
-        let loaded = load_run(run_dir, a.engine)?;
+        let loaded = load_run_for(run_dir, a.engine, &ds)?;
         let (run, mut model) = (loaded.run, loaded.model);
-        anyhow::ensure!(
-            run.env == ds.meta.env,
-            "{}: dataset is {} but the run was trained on {}",
-            a.data.display(),
-            ds.meta.env,
-            run.env
-        );
         if i == 0 {
             let (_, mut val) = split_episodes(ds.episodes(), run.train.val_fraction, run.train.seed);
             val.truncate(a.episodes);

@@ -8,7 +8,7 @@ use fastlewm_analysis::probe::{Matrix, MlpConfig, MlpProbe, ProbeScore, Ridge, c
 use fastlewm_data::{Dataset, split_episodes};
 
 use crate::commands::eval::write_json;
-use crate::engine::{EngineKind, load_run};
+use crate::engine::{EngineKind, load_run_for};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -111,15 +111,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             ds.meta.env
         )
     })?;
-    let loaded = load_run(&a.run, a.engine)?;
+    let loaded = load_run_for(&a.run, a.engine, &ds)?;
     let (run, mut model) = (loaded.run, loaded.model);
-    anyhow::ensure!(
-        run.env == ds.meta.env,
-        "{}: dataset is {} but the run was trained on {}",
-        a.data.display(),
-        ds.meta.env,
-        run.env
-    );
     let (train_eps, test_eps) = split_episodes(ds.episodes(), run.train.val_fraction, run.train.seed);
     // Early stopping uses held-out episodes of the training split, never the test episodes.
     let (fit_eps, stop_eps) = {
