@@ -112,16 +112,21 @@ impl Engine {
         let tasks = threads * batch.div_ceil(threads * TARGET_CHUNK);
         let chunk = batch.div_ceil(tasks);
         let shared = z.len() == d && batch > 1 || batch == 1;
+        // Task i's candidates: their count, their anchor rows (one shared row when z is
+        // broadcast) and their action blocks.
+        let split = |i: usize, out_len: usize| {
+            let c = out_len / (m * d);
+            let zc = if shared {
+                &z[..d]
+            } else {
+                &z[i * chunk * d..(i * chunk + c) * d]
+            };
+            (c, zc, &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb])
+        };
         match &self.dynamics {
             DynamicsWeights::Lewm(w) => {
                 out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
-                    let c = o.len() / (m * d);
-                    let zc = if shared {
-                        &z[..d]
-                    } else {
-                        &z[i * chunk * d..(i * chunk + c) * d]
-                    };
-                    let bc = &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb];
+                    let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
                     w.predict_chunk(zc, bc, c, m, o, &mut s);
                     self.pool.put(s);
@@ -143,13 +148,7 @@ impl Engine {
                     None
                 };
                 out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
-                    let c = o.len() / (m * d);
-                    let zc = if shared {
-                        &z[..d]
-                    } else {
-                        &z[i * chunk * d..(i * chunk + c) * d]
-                    };
-                    let bc = &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb];
+                    let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
                     match &cache {
                         Some(kv) => w.predict_chunk(zc, kv, bc, c, m, o, &mut s),
