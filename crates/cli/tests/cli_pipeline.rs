@@ -4,6 +4,23 @@ mod common;
 
 use common::fastlewm;
 
+/// `fastlewm eval` on one episode with a tiny CEM budget, plus `extra` flags.
+fn quick_eval(run: &std::path::Path, data: &std::path::Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["eval", "--run", run.to_str().unwrap(), "--data", data.to_str().unwrap()];
+    args.extend([
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--elites",
+        "2",
+    ]);
+    args.extend_from_slice(extra);
+    fastlewm(&args)
+}
+
 #[test]
 fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let tmp = tempfile::tempdir().unwrap();
@@ -48,25 +65,7 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let json = tmp.path().join("e.json");
     let run = out.join("fast-lewm");
     let data = out.join("data");
-    let (code, stdout, stderr) = fastlewm(&[
-        "eval",
-        "--run",
-        run.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--samples",
-        "10",
-        "--iterations",
-        "2",
-        "--elites",
-        "2",
-        "--beta",
-        "1",
-        "--out",
-        json.to_str().unwrap(),
-    ]);
+    let (code, stdout, stderr) = quick_eval(&run, &data, &["--beta", "1", "--out", json.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| two-room | fast-lewm | full | 1 |"), "{stdout}");
     assert!(json.is_file());
@@ -101,23 +100,7 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     }
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
-    let (code, stdout, stderr) = fastlewm(&[
-        "eval",
-        "--run",
-        lewm.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--samples",
-        "10",
-        "--iterations",
-        "2",
-        "--elites",
-        "2",
-        "--engine",
-        "burn",
-    ]);
+    let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| two-room | lewm | full | 0 |"), "{stdout}");
 }
