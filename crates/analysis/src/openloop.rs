@@ -71,15 +71,25 @@ fn encode_rows(model: &mut dyn PlanningModel, ds: &Dataset, rows: &[usize]) -> V
     out
 }
 
-/// The open-loop error curve of `model` on `starts`.
-pub fn open_loop(
+/// Open-loop predictions from `starts`: `latents` is [starts, steps, d] with `steps[j]` the
+/// env step (after the start) that output j stands for; `truth` holds the encoded frames of
+/// those rows in the same layout.
+pub struct Rollout {
+    pub steps: Vec<usize>,
+    pub latents: Vec<f32>,
+    pub truth: Vec<f32>,
+    pub latent_dim: usize,
+}
+
+/// Predicts latents up to `cfg.horizon` env steps from every start with the real actions,
+/// without feedback (the shared core of the error curves and the decoder strips).
+pub fn rollout(
     model: &mut dyn PlanningModel,
     ds: &Dataset,
     stats: &ActionStats,
     starts: &[usize],
     cfg: &OpenLoopConfig,
-    label: &str,
-) -> Result<Curve, String> {
+) -> Result<Rollout, String> {
     let (d, a) = (model.latent_dim(), ds.action_dim());
     let block = FRAMESKIP * a;
     if model.block_dim() != block || model.image_size() != ds.image_size() {
@@ -140,6 +150,30 @@ pub fn open_loop(
     };
     let targets: Vec<usize> = starts.iter().flat_map(|&s| steps.iter().map(move |t| s + t)).collect();
     let truth = encode_rows(model, ds, &targets);
+    Ok(Rollout {
+        steps,
+        latents: pred,
+        truth,
+        latent_dim: d,
+    })
+}
+
+/// The open-loop error curve of `model` on `starts`.
+pub fn open_loop(
+    model: &mut dyn PlanningModel,
+    ds: &Dataset,
+    stats: &ActionStats,
+    starts: &[usize],
+    cfg: &OpenLoopConfig,
+    label: &str,
+) -> Result<Curve, String> {
+    let n = starts.len();
+    let Rollout {
+        steps,
+        latents: pred,
+        truth,
+        latent_dim: d,
+    } = rollout(model, ds, stats, starts, cfg)?;
     let k = steps.len();
     let (mut mean, mut std) = (vec![0f64; k], vec![0f64; k]);
     let err = |i: usize, j: usize| {

@@ -2,11 +2,9 @@
 //! as text, PNG draws it with an embedded 8x8 bitmap font. Both show every curve with its
 //! spread (error bars) and its least-squares line (dashed), axis labels and a legend.
 
-use std::io::BufWriter;
 use std::path::Path;
 
-use font8x8::UnicodeFonts;
-
+use crate::canvas::{Canvas, write_png};
 use crate::openloop::Curve;
 
 const W: usize = 720;
@@ -155,65 +153,10 @@ pub fn svg(curves: &[Curve], title: &str) -> String {
     s + "</svg>\n"
 }
 
-/// An RGB canvas with the few primitives the chart needs.
-struct Canvas {
-    px: Vec<u8>,
-}
-
-impl Canvas {
-    fn new() -> Self {
-        Canvas {
-            px: vec![255; W * H * 3],
-        }
-    }
-    fn dot(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as usize) < W && (y as usize) < H {
-            let i = (y as usize * W + x as usize) * 3;
-            self.px[i..i + 3].copy_from_slice(&c);
-        }
-    }
-    /// A line `width` px thick; `dash` = (on, off) lengths in px, or None.
-    fn line(&mut self, a: (f64, f64), b: (f64, f64), c: [u8; 3], width: i64, dash: Option<(f64, f64)>) {
-        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt().max(1.0);
-        let steps = (len * 2.0) as usize;
-        for k in 0..=steps {
-            let u = k as f64 / steps.max(1) as f64;
-            if let Some((on, off)) = dash
-                && (u * len) % (on + off) > on
-            {
-                continue;
-            }
-            let (x, y) = (a.0 + (b.0 - a.0) * u, a.1 + (b.1 - a.1) * u);
-            for dx in 0..width {
-                for dy in 0..width {
-                    self.dot(x as i64 + dx - width / 2, y as i64 + dy - width / 2, c);
-                }
-            }
-        }
-    }
-    fn text(&mut self, s: &str, x: f64, y: f64, c: [u8; 3]) {
-        for (i, ch) in s.chars().enumerate() {
-            if let Some(g) = font8x8::BASIC_FONTS.get(ch) {
-                for (row, bits) in g.iter().enumerate() {
-                    for col in 0..8 {
-                        if bits >> col & 1 == 1 {
-                            self.dot(x as i64 + 8 * i as i64 + col, y as i64 + row as i64, c);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    /// Text centred on x.
-    fn text_mid(&mut self, s: &str, x: f64, y: f64, c: [u8; 3]) {
-        self.text(s, x - 4.0 * s.chars().count() as f64, y, c);
-    }
-}
-
 /// The chart as RGB pixels, `[H, W, 3]`.
 pub fn raster(curves: &[Curve], title: &str) -> (usize, usize, Vec<u8>) {
     let f = Frame::of(curves);
-    let mut cv = Canvas::new();
+    let mut cv = Canvas::new(W, H);
     let black = [0, 0, 0];
     cv.text_mid(title, W as f64 / 2.0, 12.0, black);
     let (x0, y0, x1, y1) = (f.px(0.0), f.py(0.0), f.px(f.x_max), f.py(f.y_max));
@@ -280,14 +223,5 @@ pub fn write_chart(path: &Path, curves: &[Curve], title: &str) -> Result<(), Str
     std::fs::write(&tmp, svg(curves, title)).map_err(|e| err(&tmp, &e))?;
     std::fs::rename(&tmp, &svg_path).map_err(|e| err(&svg_path, &e))?;
     let (w, h, px) = raster(curves, title);
-    let png_path = path.with_extension("png");
-    let tmp = path.with_extension("png.tmp");
-    let file = std::fs::File::create(&tmp).map_err(|e| err(&tmp, &e))?;
-    let mut enc = png::Encoder::new(BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().map_err(|e| err(&tmp, &e))?;
-    writer.write_image_data(&px).map_err(|e| err(&tmp, &e))?;
-    writer.finish().map_err(|e| err(&tmp, &e))?;
-    std::fs::rename(&tmp, &png_path).map_err(|e| err(&png_path, &e))
+    write_png(&path.with_extension("png"), w, h, &px)
 }
