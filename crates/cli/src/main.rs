@@ -34,6 +34,8 @@ enum Command {
     Openloop(commands::openloop::Args),
     /// Linear and MLP probes of the frozen encoder for physical properties (PushT, ...).
     Probe(commands::probe::Args),
+    /// Train a conv decoder on frozen latents and draw ground truth vs decoded open-loop predictions.
+    Decode(commands::decode::Args),
     /// Parameter counts per module, as JSON.
     ModelInfo(commands::model_info::Args),
     /// Benchmarks (environment step + render throughput).
@@ -52,6 +54,7 @@ fn main() {
         Command::Eval(a) => commands::eval::run(a),
         Command::Openloop(a) => commands::openloop::run(a),
         Command::Probe(a) => commands::probe::run(a),
+        Command::Decode(a) => commands::decode::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
     };
     if let Err(e) = result {

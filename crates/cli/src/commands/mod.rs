@@ -1,6 +1,7 @@
 pub mod bench;
 pub mod collect;
 pub mod dataset;
+pub mod decode;
 pub mod demo;
 pub mod eval;
 pub mod model_info;
