@@ -36,6 +36,8 @@ enum Command {
     Probe(commands::probe::Args),
     /// Train a conv decoder on frozen latents and draw ground truth vs decoded open-loop predictions.
     Decode(commands::decode::Args),
+    /// Every env, model and variant: collect, train, evaluate, open loop, report (resumable).
+    Suite(commands::suite::Args),
     /// Parameter counts per module, as JSON.
     ModelInfo(commands::model_info::Args),
     /// Benchmarks (environment step + render throughput).
@@ -55,6 +57,7 @@ fn main() {
         Command::Openloop(a) => commands::openloop::run(a),
         Command::Probe(a) => commands::probe::run(a),
         Command::Decode(a) => commands::decode::run(a),
+        Command::Suite(a) => commands::suite::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
     };
     if let Err(e) = result {

@@ -98,6 +98,47 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     for f in ["openloop.json", "openloop.csv", "openloop.png", "openloop.svg"] {
         assert!(ol.join(f).is_file(), "{f}");
     }
+    // Decoder strips of both runs' open-loop predictions.
+    let dec = tmp.path().join("dec");
+    let (code, stdout, stderr) = fastlewm(&[
+        "decode",
+        "--run",
+        out.join("lewm").to_str().unwrap(),
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--steps",
+        "3",
+        "--frames",
+        "64",
+        "--episodes",
+        "1",
+        "--out",
+        dec.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("pixel MSE"), "{stdout}");
+    let strips: Vec<_> = std::fs::read_dir(&dec)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with("strip-episode-") && n.ends_with(".png"))
+        .collect();
+    assert_eq!(strips.len(), 1, "{strips:?}");
+    let decoded: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dec.join("decode.json")).unwrap()).unwrap();
+    assert_eq!(decoded.as_array().unwrap().len(), 2);
+    let (code, _, stderr) = fastlewm(&[
+        "decode",
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--horizons",
+        "7",
+    ]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("--horizons"), "{stderr}");
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);

@@ -7,5 +7,6 @@ pub mod eval;
 pub mod model_info;
 pub mod openloop;
 pub mod probe;
+pub mod suite;
 pub mod torch_ref;
 pub mod train;

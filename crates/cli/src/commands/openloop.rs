@@ -10,20 +10,20 @@ use crate::engine::{EngineKind, load_run_for, model_names};
 pub struct Args {
     /// Run directories to compare (repeat the flag); all on one chart.
     #[arg(long, required = true)]
-    run: Vec<PathBuf>,
+    pub run: Vec<PathBuf>,
     /// The dataset; its held-out episodes (the first run's validation split) give the starts.
     #[arg(long)]
-    data: PathBuf,
+    pub data: PathBuf,
     /// Use at most this many held-out episodes.
     #[arg(long, default_value_t = 100)]
-    episodes: usize,
+    pub episodes: usize,
     /// At most this many start rows (several per long episode, 25 steps apart).
     #[arg(long, default_value_t = 256)]
-    starts: usize,
+    pub starts: usize,
     #[arg(long, default_value = "results/openloop")]
-    out: PathBuf,
+    pub out: PathBuf,
     #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    engine: EngineKind,
+    pub engine: EngineKind,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {

@@ -1,0 +1,439 @@
+//! The suite's report: the paper's tables (main success, ablation, efficiency, open-loop) with
+//! our numbers beside SPEC §7's, the set-up (preset, data sizes, seeds, machine), how long
+//! each stage took, and where our relations differ from the paper's. Read back from the
+//! stages' files, so a resumed suite reports everything it holds.
+
+use std::fmt::Write;
+
+use fastlewm_data::Dataset;
+use fastlewm_plan::EvalReport;
+use serde::Serialize;
+
+use super::paper;
+use super::{ABLATION_MODELS, Args, Layout, Recipe, read_report};
+
+/// Success (%) of one row on one env over the seeds.
+#[derive(Serialize, Clone, Copy)]
+pub struct Cell {
+    pub mean: f64,
+    /// Over seeds; NaN (serialised as null) for the average over envs.
+    pub sd: f64,
+    pub seeds: usize,
+}
+
+fn cell(values: &[f64]) -> Option<Cell> {
+    if values.is_empty() {
+        return None;
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    Some(Cell {
+        mean,
+        sd,
+        seeds: values.len(),
+    })
+}
+
+fn show(c: Option<Cell>) -> String {
+    match c {
+        None => "–".into(),
+        Some(c) if c.sd.is_nan() => format!("{:.1}", c.mean),
+        Some(c) if c.seeds > 1 => format!("{:.1} ± {:.1}", c.mean, c.sd),
+        Some(c) => format!("{:.0}", c.mean),
+    }
+}
+
+fn show_with_paper(c: Option<Cell>, p: Option<f64>) -> String {
+    match p {
+        Some(p) => format!("{} ({p:.0})", show(c)),
+        None => show(c),
+    }
+}
+
+/// Reports of `row` on `env`, one per seed that has finished.
+fn reports(l: &Layout, r: &Recipe, env: &str, row: &str) -> Vec<EvalReport> {
+    r.seeds
+        .iter()
+        .filter_map(|&s| read_report(&l.eval(env, row, s)).ok())
+        .collect()
+}
+
+fn success(l: &Layout, r: &Recipe, env: &str, row: &str, f: fn(&EvalReport) -> f64) -> Option<Cell> {
+    let v: Vec<f64> = reports(l, r, env, row).iter().map(|e| 100.0 * f(e)).collect();
+    cell(&v)
+}
+
+#[derive(Serialize)]
+struct Row {
+    label: String,
+    per_env: Vec<(String, Option<Cell>)>,
+    average: Option<Cell>,
+}
+
+fn table_row(label: &str, envs: &[String], get: impl Fn(&str) -> Option<Cell>) -> Row {
+    let per_env: Vec<(String, Option<Cell>)> = envs.iter().map(|e| (e.clone(), get(e))).collect();
+    let means: Vec<f64> = per_env.iter().filter_map(|(_, c)| c.map(|c| c.mean)).collect();
+    let average = if means.len() == envs.len() { cell(&means) } else { None };
+    Row {
+        label: label.into(),
+        per_env,
+        // The average over envs has no seed spread of its own.
+        average: average.map(|c| Cell { sd: f64::NAN, ..c }),
+    }
+}
+
+fn markdown(rows: &[Row], envs: &[String], paper_table: &[(&str, [f64; 4])], paper_names: &[Option<&str>]) -> String {
+    let mut s = format!(
+        "| | {} | Avg |\n|---|{}---|\n",
+        envs.join(" | "),
+        "---|".repeat(envs.len())
+    );
+    for (row, pname) in rows.iter().zip(paper_names) {
+        let cells: Vec<String> = row
+            .per_env
+            .iter()
+            .map(|(e, c)| show_with_paper(*c, pname.and_then(|p| paper::lookup(paper_table, p, e))))
+            .collect();
+        let paper_avg = pname.and_then(|p| {
+            let v: Vec<f64> = envs.iter().filter_map(|e| paper::lookup(paper_table, p, e)).collect();
+            (v.len() == envs.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        });
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} |",
+            row.label,
+            cells.join(" | "),
+            show_with_paper(row.average, paper_avg)
+        );
+    }
+    s
+}
+
+/// Open-loop summary of one model on one env, read from `openloop.json`.
+#[derive(Serialize)]
+struct OpenLoopRow {
+    env: String,
+    label: String,
+    first_t: usize,
+    first_error: f64,
+    last_t: usize,
+    last_error: f64,
+    slope: Option<f64>,
+    intercept: Option<f64>,
+}
+
+fn openloop_rows(l: &Layout, env: &str) -> Vec<OpenLoopRow> {
+    let path = l.openloop(env).join("openloop.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return vec![];
+    };
+    let Ok(curves) = serde_json::from_str::<Vec<serde_json::Value>>(&text) else {
+        return vec![];
+    };
+    curves
+        .iter()
+        .filter_map(|c| {
+            let t: Vec<usize> = serde_json::from_value(c["t"].clone()).ok()?;
+            let mean: Vec<f64> = serde_json::from_value(c["mean"].clone()).ok()?;
+            Some(OpenLoopRow {
+                env: env.into(),
+                label: c["label"].as_str()?.into(),
+                first_t: *t.first()?,
+                first_error: *mean.first()?,
+                last_t: *t.last()?,
+                last_error: *mean.last()?,
+                slope: c["fit"]["slope"].as_f64(),
+                intercept: c["fit"]["intercept"].as_f64(),
+            })
+        })
+        .collect()
+}
+
+#[derive(Serialize)]
+struct EfficiencyRow {
+    env: String,
+    model: String,
+    calls_per_candidate: usize,
+    plans: usize,
+    dynamics_per_plan_s: f64,
+    cem_per_plan_s: f64,
+    dynamics_total_s: f64,
+    cem_total_s: f64,
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let mem = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("MemTotal"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<f64>().ok()))
+        })
+        .map_or("?".into(), |kb| format!("{:.0} GiB", kb / 1024.0 / 1024.0));
+    format!("{cpu}, {cores} cores, {mem}, no GPU used")
+}
+
+/// Writes `report.md` and `tables.json` under the suite's root; returns the Markdown.
+pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) -> anyhow::Result<String> {
+    let envs = &a.envs;
+    let ablations = a.variants == "all";
+    let mut md = String::from("# fastlewm suite report\n\n");
+    let _ = writeln!(
+        md,
+        "Command: `fastlewm {}`  \nMachine: {}  \nPreset: `{}`; training {} steps, batch {}, lr {:e} (the CPU recipe of docs/presets.md); \
+         evaluation: LeWM's protocol, {} episodes per seed, CEM {} x {} ({} elites), budget {} env steps; seeds {:?}; engine {}.\n",
+        std::env::args().skip(1).collect::<Vec<_>>().join(" "),
+        machine(),
+        r.preset,
+        r.train_steps,
+        r.batch,
+        r.lr,
+        r.eval_episodes,
+        r.samples,
+        r.iterations,
+        r.elites,
+        r.budget,
+        r.seeds,
+        a.engine.name()
+    );
+    md += "| env | policy | episodes | frames | image |\n|---|---|---|---|---|\n";
+    for env in envs {
+        if let Ok(ds) = Dataset::open(&l.data(env)) {
+            let _ = writeln!(
+                md,
+                "| {env} | {} | {} | {} | {} px |",
+                ds.meta.policy,
+                ds.meta.episodes,
+                ds.meta.frames,
+                ds.image_size()
+            );
+        }
+    }
+    md += "\nCells: our success rate in % (mean ± sd over seeds when several), the paper's (SPEC §7) in brackets. \
+           Our datasets, preset and training budget are this machine's, so absolute numbers differ; the relations are what should hold.\n\n";
+
+    let main = vec![
+        table_row("LeWM", envs, |e| success(l, r, e, "lewm", |x| x.success_rate)),
+        table_row("Fast-LeWM", envs, |e| success(l, r, e, "fast-lewm", |x| x.success_rate)),
+        table_row("Fast-LeWM + self-consistency", envs, |e| {
+            success(l, r, e, "fast-lewm-sc", |x| x.success_rate)
+        }),
+        table_row("do-nothing", envs, |e| {
+            success(l, r, e, "fast-lewm", |x| x.noop_success_rate)
+        }),
+        table_row("random", envs, |e| {
+            success(l, r, e, "fast-lewm", |x| x.random_success_rate)
+        }),
+    ];
+    md += "## Main results (success %)\n\n";
+    md += &markdown(
+        &main,
+        envs,
+        &paper::MAIN,
+        &[
+            Some("LeWM"),
+            Some("Fast-LeWM"),
+            Some("Fast-LeWM + self-consistency"),
+            None,
+            None,
+        ],
+    );
+
+    let mut ablation = Vec::new();
+    if ablations {
+        let labels = [
+            ("Long-Action LeWM", ABLATION_MODELS[0].0),
+            ("terminal-only", ABLATION_MODELS[1].0),
+            ("full", "fast-lewm"),
+            ("no state token", ABLATION_MODELS[2].0),
+        ];
+        ablation = labels
+            .iter()
+            .map(|(label, key)| table_row(label, envs, |e| success(l, r, e, key, |x| x.success_rate)))
+            .collect();
+        md += "\n## Ablation (success %)\n\n";
+        md += &markdown(
+            &ablation,
+            envs,
+            &paper::ABLATION,
+            &labels.iter().map(|(p, _)| Some(*p)).collect::<Vec<_>>(),
+        );
+    }
+
+    let mut efficiency = Vec::new();
+    md += "\n## Efficiency (first seed; per plan and over the whole evaluation)\n\n\
+           | env | model | calls / candidate | plans | dynamics / plan (s) | CEM / plan (s) | dynamics total (s) | CEM total (s) |\n|---|---|---|---|---|---|---|---|\n";
+    for env in envs {
+        for (row, label) in [("lewm", "LeWM"), ("fast-lewm", "Fast-LeWM")] {
+            if let Some(rep) = r.seeds.first().and_then(|&s| read_report(&l.eval(env, row, s)).ok()) {
+                let t = &rep.timing;
+                let _ = writeln!(
+                    md,
+                    "| {env} | {label} | {} | {} | {:.3} | {:.3} | {:.1} | {:.1} |",
+                    t.model_calls_per_candidate,
+                    t.plans,
+                    t.dynamics_per_plan_s,
+                    t.cem_per_plan_s,
+                    t.dynamics_s,
+                    t.cem_s
+                );
+                efficiency.push(EfficiencyRow {
+                    env: env.clone(),
+                    model: label.into(),
+                    calls_per_candidate: t.model_calls_per_candidate,
+                    plans: t.plans,
+                    dynamics_per_plan_s: t.dynamics_per_plan_s,
+                    cem_per_plan_s: t.cem_per_plan_s,
+                    dynamics_total_s: t.dynamics_s,
+                    cem_total_s: t.cem_s,
+                });
+            }
+        }
+    }
+    for (m, calls, dy, cem) in paper::EFFICIENCY {
+        let _ = writeln!(
+            md,
+            "| two-room (paper, RTX 4090) | {m} | {calls} | | | | {dy:.1} | {cem:.1} |"
+        );
+    }
+    let speedups: Vec<String> = envs
+        .iter()
+        .filter_map(|e| {
+            let d = |m: &str| {
+                efficiency
+                    .iter()
+                    .find(|x| x.env == *e && x.model == m)
+                    .map(|x| x.dynamics_per_plan_s)
+            };
+            Some(format!("{e} {:.2}x", d("LeWM")? / d("Fast-LeWM")?))
+        })
+        .collect();
+    let _ = writeln!(
+        md,
+        "\nFast-LeWM / LeWM dynamics speed-up per plan: {} (paper: 3.9x on a GPU, where it is a latency effect; on a CPU the FLOP ratio bounds it, docs/bench-torch.md).",
+        if speedups.is_empty() {
+            "–".into()
+        } else {
+            speedups.join(", ")
+        }
+    );
+
+    let mut openloop = Vec::new();
+    md += "\n## Open-loop latent error\n\n| env | model | error at first t | error at t = 50 | least-squares slope | intercept | figure |\n|---|---|---|---|---|---|---|\n";
+    for env in envs {
+        for row in openloop_rows(l, env) {
+            let _ = writeln!(
+                md,
+                "| {env} | {} | {:.4} (t = {}) | {:.4} | {} | {} | [png](openloop/{env}/openloop.png) |",
+                row.label,
+                row.first_error,
+                row.first_t,
+                row.last_error,
+                row.slope.map_or("–".into(), |v| format!("{v:.3e}")),
+                row.intercept.map_or("–".into(), |v| format!("{v:.4}")),
+            );
+            openloop.push(row);
+        }
+    }
+
+    md += "\n## Relations the paper reports, checked on our numbers\n\n";
+    for env in envs {
+        let get = |rows: &[Row], i: usize| {
+            rows.get(i)
+                .and_then(|r| r.per_env.iter().find(|(e, _)| e == env).and_then(|(_, c)| *c))
+        };
+        let (lewm, fast, sc) = (get(&main, 0), get(&main, 1), get(&main, 2));
+        let ol = |label: &str| openloop.iter().find(|o| o.env == *env && o.label == label);
+        let mut checks = Vec::new();
+        if let (Some(l), Some(f)) = (lewm, fast) {
+            checks.push(format!(
+                "Fast-LeWM >= LeWM: {} ({:.0} vs {:.0})",
+                yes(f.mean >= l.mean),
+                f.mean,
+                l.mean
+            ));
+        }
+        if let (Some(f), Some(s)) = (fast, sc) {
+            checks.push(format!(
+                "self-consistency >= Fast-LeWM: {} ({:.0} vs {:.0})",
+                yes(s.mean >= f.mean),
+                s.mean,
+                f.mean
+            ));
+        }
+        if let (Some(l), Some(f)) = (ol("lewm"), ol("fast-lewm")) {
+            checks.push(format!(
+                "lower initial open-loop error: {} ({:.4} vs {:.4})",
+                yes(f.first_error < l.first_error),
+                f.first_error,
+                l.first_error
+            ));
+            if let (Some(ls), Some(fs)) = (l.slope, f.slope) {
+                checks.push(format!("smaller slope: {} ({fs:.2e} vs {ls:.2e})", yes(fs < ls)));
+            }
+        }
+        let _ = writeln!(
+            md,
+            "- {env}: {}",
+            if checks.is_empty() {
+                "not measured yet".into()
+            } else {
+                checks.join("; ")
+            }
+        );
+    }
+
+    md += "\n## Time per stage\n\n| stage | time | this invocation |\n|---|---|---|\n";
+    let mut total = 0.0;
+    for (name, secs, ran) in timings {
+        total += secs;
+        let _ = writeln!(
+            md,
+            "| {name} | {} | {} |",
+            super::fmt_duration(*secs),
+            if *ran { "ran" } else { "skipped (finished earlier)" }
+        );
+    }
+    let _ = writeln!(md, "| all stages | {} | |", super::fmt_duration(total));
+
+    #[derive(Serialize)]
+    struct Tables<'a> {
+        recipe: &'a Recipe,
+        main: Vec<Row>,
+        ablation: Vec<Row>,
+        efficiency: Vec<EfficiencyRow>,
+        openloop: Vec<OpenLoopRow>,
+        stages: &'a [(String, f64, bool)],
+    }
+    crate::commands::eval::write_json(
+        &l.root.join("tables.json"),
+        &Tables {
+            recipe: r,
+            main,
+            ablation,
+            efficiency,
+            openloop,
+            stages: timings,
+        },
+    )?;
+    let path = l.root.join("report.md");
+    let tmp = l.root.join("report.md.tmp");
+    std::fs::write(&tmp, &md).map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(md)
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "**no**" }
+}

@@ -1,0 +1,84 @@
+//! The suite end to end (quick), and its resumability through the command line.
+
+mod common;
+
+use common::fastlewm;
+
+fn suite(out: &std::path::Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec![
+        "suite",
+        "--quick",
+        "--envs",
+        "two-room,reacher",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    fastlewm(&args)
+}
+
+#[test]
+fn quick_suite_runs_end_to_end_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("suite");
+    let (code, stdout, stderr) = suite(&out, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("26 stages (26 to run, 0 finished)"), "{stdout}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for section in [
+        "## Main results",
+        "| Fast-LeWM + self-consistency |",
+        "| do-nothing |",
+        "## Ablation",
+        "| Long-Action LeWM |",
+        "| no state token |",
+        "## Efficiency",
+        "## Open-loop latent error",
+        "## Relations",
+        "## Time per stage",
+        "(87)", // the paper's LeWM Two-Room figure beside ours
+    ] {
+        assert!(report.contains(section), "{section} missing from\n{report}");
+    }
+    let tables: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("tables.json")).unwrap()).unwrap();
+    assert_eq!(tables["main"].as_array().unwrap().len(), 5);
+    assert_eq!(tables["ablation"].as_array().unwrap().len(), 4);
+    for env in ["two-room", "reacher"] {
+        assert!(out.join(format!("openloop/{env}/openloop.png")).is_file());
+    }
+
+    // A second invocation skips every finished stage.
+    let weights = out.join("runs/two-room/fast-lewm/model.safetensors");
+    let before = std::fs::metadata(&weights).unwrap().modified().unwrap();
+    let (code, stdout, stderr) = suite(&out, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("26 stages (0 to run, 26 finished)"), "{stdout}");
+    assert_eq!(std::fs::metadata(&weights).unwrap().modified().unwrap(), before);
+
+    // A damaged output is redone, and only that stage.
+    std::fs::write(out.join("eval/reacher/lewm-seed42.json"), "{").unwrap();
+    let (code, stdout, stderr) = suite(&out, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("26 stages (1 to run, 25 finished)"), "{stdout}");
+    assert!(stdout.contains("] eval reacher lewm seed 42\n"), "{stdout}");
+    let redone: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("eval/reacher/lewm-seed42.json")).unwrap()).unwrap();
+    assert_eq!(redone["model"], "lewm");
+
+    // More seeds add only their evaluations, and the tables average over them.
+    let (code, stdout, stderr) = suite(&out, &["--seeds", "42,43"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("38 stages (12 to run, 26 finished)"), "{stdout}");
+    let tables: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("tables.json")).unwrap()).unwrap();
+    assert_eq!(tables["main"][0]["per_env"][0][1]["seeds"], 2);
+
+    // Bad arguments fail in one line.
+    let (code, _, stderr) = suite(&out, &["--variants", "some"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("--variants"), "{stderr}");
+    let (code, _, stderr) = fastlewm(&["suite", "--quick", "--envs", "moon", "--out", out.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("moon"), "{stderr}");
+}
