@@ -139,6 +139,21 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     ]);
     assert_ne!(code, 0);
     assert!(stderr.contains("--horizons"), "{stderr}");
+    // Several seeds: one report each, success averaged with its spread.
+    let seeds_json = tmp.path().join("seeds.json");
+    let (code, stdout, stderr) = quick_eval(
+        &run,
+        &data,
+        &["--seeds", "42,43", "--out", seeds_json.to_str().unwrap()],
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("success over seeds [42, 43]:"), "{stdout}");
+    let per_seed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&seeds_json).unwrap()).unwrap();
+    assert_eq!(per_seed.as_array().unwrap().len(), 2);
+    assert_ne!(
+        per_seed[0]["per_episode"], per_seed[1]["per_episode"],
+        "seeds drew the same pairs"
+    );
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);

@@ -176,6 +176,7 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
             episodes: r.eval_episodes,
             beta: 0.0,
             seed: 42,
+            seeds: vec![],
             budget: 50,
             samples: r.samples,
             iterations: r.iterations,

@@ -22,6 +22,10 @@ pub struct Args {
     /// Seed of the start-row draw.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
+    /// Several start-row seeds (overrides --seed): one evaluation each, success averaged
+    /// over them with the spread; the JSON then holds one report per seed.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
     /// Env steps per episode.
     #[arg(long, default_value_t = 50)]
     pub budget: usize,
@@ -86,11 +90,40 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let report = evaluate_run(&a)?;
-    print!("{}", markdown_table(std::slice::from_ref(&report)));
+    if a.seeds.is_empty() {
+        let report = evaluate_run(&a)?;
+        print!("{}", markdown_table(std::slice::from_ref(&report)));
+        if let Some(out) = &a.out {
+            write_json(out, &report)?;
+            println!("wrote {}", out.display());
+        }
+        return Ok(());
+    }
+    let mut reports = Vec::new();
+    for &seed in &a.seeds {
+        reports.push(evaluate_run(&Args { seed, ..a.clone() })?);
+    }
+    print!("{}", markdown_table(&reports));
+    let rates: Vec<f64> = reports.iter().map(|r| 100.0 * r.success_rate).collect();
+    let (mean, sd) = mean_sd(&rates);
+    let noop: Vec<f64> = reports.iter().map(|r| 100.0 * r.noop_success_rate).collect();
+    let (noop_mean, noop_sd) = mean_sd(&noop);
+    println!(
+        "success over seeds {:?}: {mean:.1} ± {sd:.1}% (min {:.0}, max {:.0}); do-nothing {noop_mean:.1} ± {noop_sd:.1}%",
+        a.seeds,
+        rates.iter().copied().fold(f64::INFINITY, f64::min),
+        rates.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    );
     if let Some(out) = &a.out {
-        write_json(out, &report)?;
+        write_json(out, &reports)?;
         println!("wrote {}", out.display());
     }
     Ok(())
+}
+
+/// Mean and (population) standard deviation.
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt())
 }

@@ -275,6 +275,7 @@ fn eval_stage<'a>(
             episodes: r.eval_episodes,
             beta,
             seed,
+            seeds: vec![],
             budget: r.budget,
             samples: r.samples,
             iterations: r.iterations,

@@ -25,9 +25,7 @@ fn cell(values: &[f64]) -> Option<Cell> {
     if values.is_empty() {
         return None;
     }
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let (mean, sd) = crate::commands::eval::mean_sd(values);
     Some(Cell {
         mean,
         sd,
