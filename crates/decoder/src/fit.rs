@@ -18,6 +18,10 @@ pub struct FitConfig {
     pub batch: usize,
     pub lr: f64,
     pub seed: u64,
+    /// Extra loss weight of foreground pixels (those more than 0.1 away from the mean frame
+    /// in any channel). Scenes like Two-Room are a few agent pixels on a fixed background; an
+    /// unweighted MSE is already near its floor at the mean frame and barely moves.
+    pub foreground_weight: f32,
 }
 
 impl Default for FitConfig {
@@ -27,6 +31,7 @@ impl Default for FitConfig {
             batch: 32,
             lr: 2e-3,
             seed: 0,
+            foreground_weight: 20.0,
         }
     }
 }
@@ -113,6 +118,20 @@ fn mean_image_mse(mean: &[f64], val: &[u8], pixels: usize) -> f64 {
     sum / (nv * pixels).max(1) as f64
 }
 
+/// Per-pixel loss weights [n, S, S]: 1, or 1 + `extra` where the frame differs from the mean
+/// frame by more than 0.1 in any channel.
+fn foreground_weights(frames: &[u8], mean: &[f64], extra: f32, s: usize) -> Vec<f32> {
+    frames
+        .chunks(s * s * 3)
+        .flat_map(|f| {
+            f.chunks(3).zip(mean.chunks(3)).map(move |(px, m)| {
+                let far = px.iter().zip(m).any(|(&v, &mu)| (v as f64 / 255.0 - mu).abs() > 0.1);
+                if far { 1.0 + extra } else { 1.0 }
+            })
+        })
+        .collect()
+}
+
 /// Trains a decoder for `image_size` px frames from `d`-dim latents; `progress(step, loss)`
 /// is called after every step.
 pub fn fit_decoder(
@@ -147,8 +166,10 @@ pub fn fit_decoder(
             .iter()
             .flat_map(|&i| train.frames[i * pixels..(i + 1) * pixels].to_vec())
             .collect();
+        let weights = foreground_weights(&x, &mean, cfg.foreground_weight, s);
+        let w = Tensor::<4>::from_data(TensorData::new(weights, [b, 1, s, s]), &device);
         let pred = decoder.forward(latents_tensor(&z, b, d, &device));
-        let loss = (pred - images_tensor(&x, b, s, &device)).powi_scalar(2).mean();
+        let loss = ((pred - images_tensor(&x, b, s, &device)).powi_scalar(2) * w).mean();
         last = loss.clone().into_scalar::<f32>();
         let grads = GradientsParams::from_grads(loss.backward(), &decoder);
         // Cosine decay over the run: a short fit still ends on a small step.
@@ -231,6 +252,7 @@ mod tests {
             batch: 32,
             lr: 3e-3,
             seed: 0,
+            foreground_weight: 0.0,
         };
         let fit = fit_decoder(
             DecoderConfig::new(8, 16).unwrap(),
