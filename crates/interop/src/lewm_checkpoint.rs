@@ -1,0 +1,265 @@
+//! Whole LeWM checkpoints in and out: a LeWM state dict (`weights.pt` or `.safetensors`) plus
+//! its `config.json` becomes a run directory that `eval`, `bench` and `openloop` load; a LeWM
+//! run directory goes back to LeWM's keys and config layout.
+//!
+//! Every key is checked before anything is written: one error lists each missing, unexpected
+//! and mis-shaped key.
+
+use std::path::{Path, PathBuf};
+
+use fastlewm_data::ActionStats;
+use fastlewm_model::{ModelConfig, WorldModel};
+use fastlewm_train::run::RUN_FORMAT_VERSION;
+use fastlewm_train::{RunConfig, RunDir, TrainConfig, cpu_device};
+
+use crate::InteropError;
+use crate::lewm_config::{lewm_config_from_model, model_config_from_lewm};
+use crate::lewm_keys::{KeyMap, counter_tensor, key_map};
+use crate::tensors::{TensorMap, read_safetensors, write_safetensors};
+use crate::torch_pt::{read_pt, write_pt};
+
+/// A LeWM state dict from `.safetensors` or a `torch.save` file (`.pt`, `.pth`, `.ckpt`). A
+/// Lightning-style `model.` prefix on every key is removed.
+pub fn read_lewm_weights(path: &Path) -> Result<TensorMap, InteropError> {
+    let map = match path.extension().and_then(|e| e.to_str()) {
+        Some("safetensors") => read_safetensors(path)?,
+        _ => read_pt(path)?,
+    };
+    if !map.is_empty() && map.keys().all(|k| k.starts_with("model.")) {
+        return Ok(map
+            .into_iter()
+            .map(|(k, v)| (k["model.".len()..].to_string(), v))
+            .collect());
+    }
+    Ok(map)
+}
+
+/// Reads LeWM's `config.json` into our config (`frameskip` unless the file names one).
+pub fn read_lewm_config(path: &Path, frameskip: usize) -> Result<ModelConfig, InteropError> {
+    let text = std::fs::read_to_string(path).map_err(|e| InteropError::file(path, e))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| InteropError::file(path, format!("not valid JSON: {e}")))?;
+    model_config_from_lewm(&value, frameskip).map_err(|m| InteropError::file(path, m))
+}
+
+fn lewm_map(c: &ModelConfig) -> Result<KeyMap, InteropError> {
+    key_map(c).ok_or_else(|| {
+        InteropError::Model(fastlewm_model::ModelError::InvalidConfig(format!(
+            "{:?} {:?} has no LeWM checkpoint layout (only lewm, variant full)",
+            c.kind, c.variant
+        )))
+    })
+}
+
+/// Our tensors (named as [`WorldModel::save`] names them) from a LeWM state dict, after checking
+/// every key and shape against `c`. `source` names the file in errors.
+pub fn lewm_to_ours(lewm: &TensorMap, c: &ModelConfig, source: &Path) -> Result<TensorMap, InteropError> {
+    let map = lewm_map(c)?;
+    let mut problems = Vec::new();
+    let mut known = std::collections::BTreeSet::new();
+    for e in &map.entries {
+        for k in &e.lewm {
+            known.insert(k.as_str());
+            match lewm.get(k) {
+                None => problems.push(format!("missing {k}")),
+                Some(t) if t.shape != e.lewm_shape => {
+                    problems.push(format!("{k} has shape {:?}, expected {:?}", t.shape, e.lewm_shape))
+                }
+                Some(t) if t.as_f32().is_none() => problems.push(format!("{k} is an integer tensor")),
+                Some(_) => {}
+            }
+        }
+    }
+    known.extend(map.counters.iter().map(String::as_str));
+    problems.extend(
+        lewm.keys()
+            .filter(|k| !known.contains(k.as_str()))
+            .map(|k| format!("unexpected {k}")),
+    );
+    if !problems.is_empty() {
+        return Err(InteropError::file(
+            source,
+            format!(
+                "not a LeWM state dict for this config ({} problem{}): {}",
+                problems.len(),
+                if problems.len() == 1 { "" } else { "s" },
+                problems.join("; ")
+            ),
+        ));
+    }
+    Ok(map
+        .entries
+        .iter()
+        .map(|e| {
+            let sources: Vec<&[f32]> = e.lewm.iter().map(|k| lewm[k].as_f32().unwrap()).collect();
+            (e.ours.clone(), e.to_ours(&sources))
+        })
+        .collect())
+}
+
+/// LeWM's state dict from our tensors (the inverse of [`lewm_to_ours`]).
+pub fn ours_to_lewm(ours: &TensorMap, c: &ModelConfig, source: &Path) -> Result<TensorMap, InteropError> {
+    let map = lewm_map(c)?;
+    let mut out = TensorMap::new();
+    for e in &map.entries {
+        let t = ours
+            .get(&e.ours)
+            .ok_or_else(|| InteropError::file(source, format!("missing {}", e.ours)))?;
+        let v = t.as_f32().filter(|_| t.shape == e.ours_shape).ok_or_else(|| {
+            InteropError::file(
+                source,
+                format!("{} has shape {:?}, expected {:?}", e.ours, t.shape, e.ours_shape),
+            )
+        })?;
+        for (k, t) in e.lewm.iter().zip(e.to_lewm(v)) {
+            out.insert(k.clone(), t);
+        }
+    }
+    for k in &map.counters {
+        out.insert(k.clone(), counter_tensor());
+    }
+    Ok(out)
+}
+
+/// What a run directory needs beyond the checkpoint: the env it plans in and the action
+/// statistics the model's actions were z-scored with (LeWM checkpoints carry neither).
+#[derive(Clone, Debug)]
+pub struct RunContext {
+    pub env: String,
+    pub image_size: usize,
+    pub action_stats: ActionStats,
+    /// The dataset the statistics came from (recorded in `config.json`).
+    pub dataset: String,
+}
+
+/// A directory beside `out` that becomes `out` on [`Staging::commit`] (and vanishes otherwise).
+struct Staging {
+    tmp: PathBuf,
+    out: PathBuf,
+    done: bool,
+}
+
+impl Staging {
+    fn new(out: &Path, force: bool) -> Result<Self, InteropError> {
+        if out.exists() && !force {
+            return Err(InteropError::file(out, "already exists (pass --force to replace it)"));
+        }
+        let name = out
+            .file_name()
+            .ok_or_else(|| InteropError::file(out, "not a directory name"))?;
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|e| InteropError::file(parent, e))?;
+        let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| InteropError::file(&tmp, e))?;
+        }
+        std::fs::create_dir(&tmp).map_err(|e| InteropError::file(&tmp, e))?;
+        Ok(Staging {
+            tmp,
+            out: out.to_path_buf(),
+            done: false,
+        })
+    }
+
+    fn commit(mut self) -> Result<(), InteropError> {
+        if self.out.exists() {
+            std::fs::remove_dir_all(&self.out).map_err(|e| InteropError::file(&self.out, e))?;
+        }
+        std::fs::rename(&self.tmp, &self.out).map_err(|e| InteropError::file(&self.out, e))?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// `fastlewm import-lewm`: LeWM `weights` + `config` -> run directory `out`. The written
+/// weights are loaded back into a [`WorldModel`] before the directory gets its final name.
+pub fn import_lewm(
+    weights: &Path,
+    config: &Path,
+    frameskip: usize,
+    ctx: &RunContext,
+    out: &Path,
+    force: bool,
+) -> Result<RunConfig, InteropError> {
+    let model = read_lewm_config(config, frameskip)?;
+    if ctx.action_stats.dim() != model.action_dim {
+        return Err(InteropError::file(
+            config,
+            format!(
+                "the checkpoint takes {}-d actions (action_encoder.input_dim / frameskip {}) but the dataset has {}-d actions",
+                model.action_dim,
+                model.frameskip,
+                ctx.action_stats.dim()
+            ),
+        ));
+    }
+    if ctx.image_size != model.encoder.image_size {
+        return Err(InteropError::file(
+            config,
+            format!(
+                "the encoder takes {0} px frames but the dataset's are {1} px (import the dataset with --image-size {0})",
+                model.encoder.image_size, ctx.image_size
+            ),
+        ));
+    }
+    let ours = lewm_to_ours(&read_lewm_weights(weights)?, &model, weights)?;
+    let staging = Staging::new(out, force)?;
+    let run = RunDir::new(&staging.tmp);
+    write_safetensors(&run.weights(), &ours)?;
+    WorldModel::load(&model, &run.weights(), &cpu_device())?;
+    let mut train = TrainConfig::paper_defaults(128, 0, 0);
+    train.total_steps = 0;
+    let rc = RunConfig {
+        format_version: RUN_FORMAT_VERSION,
+        model,
+        env: ctx.env.clone(),
+        image_size: ctx.image_size,
+        action_dim: ctx.action_stats.dim(),
+        action_stats: ctx.action_stats.clone(),
+        dataset: ctx.dataset.clone(),
+        train,
+        created_by: format!(
+            "fastlewm {} import-lewm {}",
+            env!("CARGO_PKG_VERSION"),
+            weights.display()
+        ),
+    };
+    run.write_config(&rc)?;
+    staging.commit()?;
+    Ok(rc)
+}
+
+/// Files [`export_lewm`] writes into its output directory.
+pub const EXPORT_FILES: [&str; 4] = ["weights.pt", "model.safetensors", "config.json", "action_stats.json"];
+
+/// `fastlewm export-lewm`: a LeWM run directory -> `out/` with LeWM's state dict (as
+/// `weights.pt` and `model.safetensors`), LeWM's `config.json` and the run's action statistics.
+pub fn export_lewm(run_dir: &Path, out: &Path, force: bool) -> Result<RunConfig, InteropError> {
+    let run = RunDir::new(run_dir);
+    let rc = run.read_config()?;
+    let config = lewm_config_from_model(&rc.model).map_err(|m| InteropError::file(&run.config(), m))?;
+    let ours = read_safetensors(&run.weights())?;
+    let lewm = ours_to_lewm(&ours, &rc.model, &run.weights())?;
+    let staging = Staging::new(out, force)?;
+    write_pt(&staging.tmp.join(EXPORT_FILES[0]), &lewm)?;
+    write_safetensors(&staging.tmp.join(EXPORT_FILES[1]), &lewm)?;
+    let json = |v: &serde_json::Value| serde_json::to_string_pretty(v).expect("json serialises") + "\n";
+    let cfg_path = staging.tmp.join(EXPORT_FILES[2]);
+    std::fs::write(&cfg_path, json(&config)).map_err(|e| InteropError::file(&cfg_path, e))?;
+    let stats = serde_json::json!({"env": rc.env, "action": rc.action_stats});
+    let stats_path = staging.tmp.join(EXPORT_FILES[3]);
+    std::fs::write(&stats_path, json(&stats)).map_err(|e| InteropError::file(&stats_path, e))?;
+    staging.commit()?;
+    Ok(rc)
+}

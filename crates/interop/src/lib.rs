@@ -1,0 +1,19 @@
+//! fastlewm-interop: the LeWM ecosystem's files in and out.
+//!
+//! Reading order: `tensors` (named host tensors, safetensors I/O) -> `torch_pt` (reading a
+//! `torch.save` state dict without Python) -> `lewm_config` (LeWM's model config <-> ours) ->
+//! `lewm_keys` (every LeWM state-dict key <-> our parameter, with the layout change) ->
+//! `lewm_checkpoint` (import/export of whole checkpoints and run directories) -> `h5`
+//! (stable-worldmodel HDF5 datasets, feature `hdf5`).
+
+mod error;
+pub mod lewm_checkpoint;
+pub mod lewm_config;
+pub mod lewm_keys;
+pub mod tensors;
+pub mod torch_pt;
+
+pub use error::InteropError;
+pub use lewm_checkpoint::{
+    RunContext, export_lewm, import_lewm, lewm_to_ours, ours_to_lewm, read_lewm_config, read_lewm_weights,
+};
