@@ -3,13 +3,16 @@
 //! Reading order: `tensors` (named host tensors, safetensors I/O) -> `torch_pt` (reading a
 //! `torch.save` state dict without Python) -> `lewm_config` (LeWM's model config <-> ours) ->
 //! `lewm_keys` (every LeWM state-dict key <-> our parameter, with the layout change) ->
-//! `lewm_checkpoint` (import/export of whole checkpoints and run directories) -> `h5`
-//! (stable-worldmodel HDF5 datasets, feature `hdf5`).
+//! `lewm_checkpoint` (import/export of whole checkpoints and run directories) -> `resize`
+//! (frame resizing on import) -> `h5` (stable-worldmodel HDF5 datasets, feature `hdf5`).
 
 mod error;
+#[cfg(feature = "hdf5")]
+pub mod h5;
 pub mod lewm_checkpoint;
 pub mod lewm_config;
 pub mod lewm_keys;
+pub mod resize;
 pub mod tensors;
 pub mod torch_pt;
 
