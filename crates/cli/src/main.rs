@@ -36,6 +36,10 @@ enum Command {
     Probe(commands::probe::Args),
     /// Parameter counts per module, as JSON.
     ModelInfo(commands::model_info::Args),
+    /// Turn a LeWM PyTorch checkpoint (weights.pt / .safetensors + config.json) into a run.
+    ImportLewm(commands::interop::ImportLewmArgs),
+    /// Write a LeWM run back in LeWM's checkpoint layout (state dict + config.json).
+    ExportLewm(commands::interop::ExportLewmArgs),
     /// Benchmarks (environment step + render throughput).
     #[command(subcommand)]
     Bench(commands::bench::Command),
@@ -53,6 +57,8 @@ fn main() {
         Command::Openloop(a) => commands::openloop::run(a),
         Command::Probe(a) => commands::probe::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
+        Command::ImportLewm(a) => commands::interop::import_lewm_cmd(a),
+        Command::ExportLewm(a) => commands::interop::export_lewm_cmd(a),
     };
     if let Err(e) = result {
         // One line, whole cause chain: "error: <file>: <problem>".

@@ -14,6 +14,10 @@ pub enum Command {
     },
     /// Share of (start, start + 25) pairs the do-nothing policy already solves.
     Noop { dir: PathBuf },
+    /// Import a stable-worldmodel HDF5 dataset (needs a build with --features hdf5).
+    ImportH5(crate::commands::interop::ImportH5Args),
+    /// Export a dataset as a stable-worldmodel HDF5 file (needs a build with --features hdf5).
+    ExportH5(crate::commands::interop::ExportH5Args),
 }
 
 pub fn run(c: Command) -> anyhow::Result<()> {
@@ -41,6 +45,8 @@ pub fn run(c: Command) -> anyhow::Result<()> {
                 100.0 * solved as f64 / total as f64
             );
         }
+        Command::ImportH5(a) => crate::commands::interop::import_h5_cmd(a)?,
+        Command::ExportH5(a) => crate::commands::interop::export_h5_cmd(a)?,
     }
     Ok(())
 }

@@ -3,6 +3,7 @@ pub mod collect;
 pub mod dataset;
 pub mod demo;
 pub mod eval;
+pub mod interop;
 pub mod model_info;
 pub mod openloop;
 pub mod probe;
