@@ -131,8 +131,20 @@ fn datasets_go_to_hdf5_and_back() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("rows/s") && out.contains("MB/s"), "{out}");
+    // Same summary but for the path and the policy line (which names the HDF5 source).
     let info = |d: &Path| fastlewm(&["dataset", "info", d.to_str().unwrap()]).1;
-    assert_eq!(info(&data), info(&back));
+    let (a, b) = (info(&data), info(&back));
+    assert!(
+        b.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("env       two-room (policy stable-worldmodel import"),
+        "{b}"
+    );
+    assert_eq!(
+        a.lines().skip(2).collect::<Vec<_>>(),
+        b.lines().skip(2).collect::<Vec<_>>()
+    );
     // The committed h5py file names its env nowhere: the flag supplies it.
     let swm = fixtures().join("swm_small.h5");
     let swm_out = tmp.path().join("swm");
