@@ -18,6 +18,10 @@ config, and saves:
 
 Outputs are computed in float64 from the float32 weights, so they are the exact answer for
 the stored weights. Usage: python make_fixtures.py --out DIR [--seed 0]
+
+`--check-export EXPORT --out DIR` goes the other way: it loads `fastlewm export-lewm`'s
+`EXPORT/weights.pt` and `EXPORT/config.json` into this model with `load_state_dict(strict=True)`
+and checks its latents and rollouts against the fixtures in DIR (max abs diff <= 1e-4).
 """
 
 import argparse
@@ -248,11 +252,34 @@ def randomise(model, g):
     model.predictor.pos_embedding.copy_(torch.randn(model.predictor.pos_embedding.shape, generator=g))
 
 
+def check_export(export, fixtures):
+    """Our exported checkpoint, loaded strictly into LeWM's layout, reproduces the fixtures."""
+    cfg = json.loads((export / "config.json").read_text())
+    model = Lewm(cfg)
+    model.load_state_dict(torch.load(export / "weights.pt"), strict=True)
+    model = model.double().eval()
+    frames = torch.from_numpy(np.load(fixtures / "frames.npy")).double()
+    candidates = torch.from_numpy(np.load(fixtures / "candidates.npy")).double()
+    with torch.no_grad():
+        latents = model.encode(frames)
+        rollout = model.rollout(latents[:1].expand(candidates.shape[0], -1), candidates)
+    diffs = {
+        "latents": float(np.abs(latents.numpy() - np.load(fixtures / "latents.npy")).max()),
+        "rollout": float(np.abs(rollout.numpy() - np.load(fixtures / "rollout.npy")).max()),
+    }
+    print(json.dumps(diffs))
+    assert all(d <= 1e-4 for d in diffs.values()), diffs
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", required=True, type=pathlib.Path)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--check-export", type=pathlib.Path)
     args = parser.parse_args()
+    if args.check_export:
+        check_export(args.check_export, args.out)
+        return
     torch.manual_seed(args.seed)
 
     paper = Lewm(PAPER)

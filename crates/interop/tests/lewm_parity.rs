@@ -175,6 +175,28 @@ fn fresh_fixtures_match_pytorch_when_torch_is_available() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     check_parity(tmp.path());
+    // And back: our export loads strictly into the PyTorch model and reproduces its outputs.
+    let run = import(tmp.path(), tmp.path());
+    let export = tmp.path().join("export");
+    export_lewm(&run, &export, false).unwrap();
+    let out = Command::new(&py)
+        .arg(&script)
+        .arg("--check-export")
+        .arg(&export)
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!(
+        "torch.load of our export: {}",
+        String::from_utf8_lossy(&out.stdout).trim()
+    );
 }
 
 fn lewm_weights() -> TensorMap {
