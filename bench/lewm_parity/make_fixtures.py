@@ -276,6 +276,8 @@ def main():
     parser.add_argument("--out", required=True, type=pathlib.Path)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--check-export", type=pathlib.Path)
+    parser.add_argument("--size", choices=["small", "paper"], default="small",
+                        help="paper: LeWM's released sizes (72 MB of weights; not committed)")
     args = parser.parse_args()
     if args.check_export:
         check_export(args.check_export, args.out)
@@ -286,15 +288,16 @@ def main():
     keys, params = len(paper.state_dict()), sum(p.numel() for p in paper.parameters())
     assert (keys, params) == (303, 18_034_478), (keys, params)
 
-    model = Lewm(SMALL)
+    cfg = SMALL if args.size == "small" else PAPER
+    model = Lewm(cfg)
     g = torch.Generator().manual_seed(args.seed)
     randomise(model, g)
     model.eval()
     args.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), args.out / "weights.pt")
-    (args.out / "config.json").write_text(json.dumps(SMALL, indent=2) + "\n")
+    (args.out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
 
-    s, block = SMALL["encoder"]["image_size"], SMALL["action_encoder"]["input_dim"]
+    s, block = cfg["encoder"]["image_size"], cfg["action_encoder"]["input_dim"]
     frames = torch.randint(0, 256, (4, s, s, 3), generator=g, dtype=torch.uint8)
     context_blocks = torch.randn(1, 3, block, generator=g)
     candidates = torch.randn(8, 5, block, generator=g)

@@ -19,19 +19,42 @@ use crate::tensors::{TensorMap, read_safetensors, write_safetensors};
 use crate::torch_pt::{read_pt, write_pt};
 
 /// A LeWM state dict from `.safetensors` or a `torch.save` file (`.pt`, `.pth`, `.ckpt`). A
-/// Lightning-style `model.` prefix on every key is removed.
+/// Lightning-style `model.` prefix on every key is removed, and ViT keys in the layout LeWM's
+/// `load_weights.py` converts to (`encoder.layers.N.attention.q_proj`, ...) are read back
+/// under their HF names.
 pub fn read_lewm_weights(path: &Path) -> Result<TensorMap, InteropError> {
-    let map = match path.extension().and_then(|e| e.to_str()) {
+    let mut map = match path.extension().and_then(|e| e.to_str()) {
         Some("safetensors") => read_safetensors(path)?,
         _ => read_pt(path)?,
     };
     if !map.is_empty() && map.keys().all(|k| k.starts_with("model.")) {
-        return Ok(map
+        map = map
             .into_iter()
             .map(|(k, v)| (k["model.".len()..].to_string(), v))
-            .collect());
+            .collect();
     }
-    Ok(map)
+    Ok(map.into_iter().map(|(k, v)| (hf_vit_name(&k), v)).collect())
+}
+
+/// The HF ViT name of a key in the `encoder.layers.N.*` layout (other keys unchanged).
+fn hf_vit_name(key: &str) -> String {
+    let Some(rest) = key.strip_prefix("encoder.layers.") else {
+        return key.to_string();
+    };
+    let renames = [
+        ("attention.q_proj", "attention.attention.query"),
+        ("attention.k_proj", "attention.attention.key"),
+        ("attention.v_proj", "attention.attention.value"),
+        ("attention.o_proj", "attention.output.dense"),
+        ("mlp.fc1", "intermediate.dense"),
+        ("mlp.fc2", "output.dense"),
+    ];
+    let (layer, tail) = rest.split_once('.').unwrap_or((rest, ""));
+    let tail = renames
+        .iter()
+        .find_map(|(from, to)| tail.strip_prefix(from).map(|t| format!("{to}{t}")))
+        .unwrap_or_else(|| tail.to_string());
+    format!("encoder.encoder.layer.{layer}.{tail}")
 }
 
 /// Reads LeWM's `config.json` into our config (`frameskip` unless the file names one).
@@ -262,4 +285,35 @@ pub fn export_lewm(run_dir: &Path, out: &Path, force: bool) -> Result<RunConfig,
     std::fs::write(&stats_path, json(&stats)).map_err(|e| InteropError::file(&stats_path, e))?;
     staging.commit()?;
     Ok(rc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn converted_vit_keys_read_back_under_hf_names() {
+        let cases = [
+            (
+                "encoder.layers.3.attention.k_proj.weight",
+                "encoder.encoder.layer.3.attention.attention.key.weight",
+            ),
+            (
+                "encoder.layers.0.attention.o_proj.bias",
+                "encoder.encoder.layer.0.attention.output.dense.bias",
+            ),
+            (
+                "encoder.layers.11.mlp.fc2.weight",
+                "encoder.encoder.layer.11.output.dense.weight",
+            ),
+            (
+                "encoder.layers.2.layernorm_before.weight",
+                "encoder.encoder.layer.2.layernorm_before.weight",
+            ),
+            ("predictor.pos_embedding", "predictor.pos_embedding"),
+        ];
+        for (from, to) in cases {
+            assert_eq!(hf_vit_name(from), to);
+        }
+    }
 }

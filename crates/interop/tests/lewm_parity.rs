@@ -147,6 +147,10 @@ fn check_parity(dir: &Path) -> [f32; 4] {
 #[test]
 fn committed_fixtures_match_pytorch() {
     check_parity(&fixtures());
+    // Fixtures made elsewhere, e.g. at paper size: `make_fixtures.py --size paper --out DIR`.
+    if let Ok(dir) = std::env::var("FASTLEWM_LEWM_FIXTURES") {
+        check_parity(Path::new(&dir));
+    }
 }
 
 /// The Python that regenerates fixtures, if it has torch.
