@@ -156,7 +156,7 @@ pub fn lewm_config_from_model(c: &ModelConfig) -> Result<Value, String> {
         ));
     }
     let d = c.latent_dim;
-    if c.action_embedder.hidden % d != 0 {
+    if !c.action_embedder.hidden.is_multiple_of(d) {
         return Err(format!(
             "action embedder hidden {} is not a multiple of the embed dim {d} (LeWM's mlp_scale)",
             c.action_embedder.hidden
