@@ -26,6 +26,12 @@ pub const PIXEL_CHUNK_ROWS: usize = 100;
 /// Blosc compression level SWM uses.
 const CLEVEL: u8 = 5;
 
+/// Blosc on one thread: its worker pool spins while waiting, and on a busy 2-core machine an
+/// import with 2 threads took 3-5x longer than with 1 (docs/lewm-interop.md).
+fn blosc_threads() {
+    h5::filters::blosc_set_nthreads(1);
+}
+
 /// A state column of the file: name, width, and whether it is stored 1-D (N,).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct StateColumn {
@@ -238,6 +244,7 @@ impl H5Source {
             max_episode_steps: self.ep_len.iter().max().map_or(0, |l| *l as usize - 1),
         };
         let mut writer = DatasetWriter::create(out, spec, opts.force)?;
+        blosc_threads();
         let (src, a_dim) = (self.image_size, self.action_dim);
         let state_width: usize = self.state_columns.iter().map(|c| c.width).sum();
         let dataset = |name: &str| {
@@ -264,7 +271,11 @@ impl H5Source {
                 .map_err(|err| self.read_err("pixels", a, b, err))?
                 .into_raw_vec_and_offset()
                 .0;
-            let frames = resize_frames(&frames, b - a, src, size);
+            let frames = if size == src {
+                frames
+            } else {
+                resize_frames(&frames, b - a, src, size)
+            };
             let actions = action
                 .read_slice_2d::<f32, _>(s![a..b, ..])
                 .map_err(|err| self.read_err("action", a, b, err))?
@@ -308,7 +319,11 @@ impl H5Source {
                 if t == self.ep_len[e] {
                     debug_assert_eq!(episode.states.len(), episode.len * state_width);
                     writer.append(&episode)?;
-                    episode = Episode::default();
+                    // Keep the buffers' capacity for the next episode.
+                    episode.pixels.clear();
+                    episode.actions.clear();
+                    episode.states.clear();
+                    episode.len = 0;
                     (e, t) = (e + 1, 0);
                 }
             }
@@ -337,6 +352,7 @@ pub fn export_h5(ds: &Dataset, out: &Path, force: bool, progress: &mut dyn FnMut
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
     let err = |e: h5::Error| InteropError::file(&tmp, e);
+    blosc_threads();
     let result = (|| -> Result<(), InteropError> {
         let file = h5::File::create(&tmp).map_err(err)?;
         let env: VarLenUnicode = ds

@@ -33,33 +33,38 @@ fn taps(src: usize, dst: usize) -> Vec<Vec<(usize, f32)>> {
         .collect()
 }
 
-/// Resizes `frames` (`n` frames of `src` x `src` x 3 bytes) to `dst` x `dst`.
+/// Resizes `frames` (`n` frames of `src` x `src` x 3 bytes) to `dst` x `dst`, frames in parallel.
 pub fn resize_frames(frames: &[u8], n: usize, src: usize, dst: usize) -> Vec<u8> {
+    use rayon::prelude::*;
     if src == dst {
-        return frames.to_vec();
+        return frames[..n * src * src * 3].to_vec();
     }
     let t = taps(src, dst);
-    let mut out = Vec::with_capacity(n * dst * dst * 3);
-    // Rows first (src -> dst columns per source row), then columns.
+    let mut out = vec![0u8; n * dst * dst * 3];
+    out.par_chunks_exact_mut(dst * dst * 3)
+        .zip(frames.par_chunks_exact(src * src * 3))
+        .for_each(|(o, f)| resize_one(f, o, src, dst, &t));
+    out
+}
+
+/// One frame: rows first (src -> dst columns per source row), then columns.
+fn resize_one(f: &[u8], out: &mut [u8], src: usize, dst: usize, t: &[Vec<(usize, f32)>]) {
     let mut rows = vec![0f32; src * dst * 3];
-    for f in frames.chunks_exact(src * src * 3).take(n) {
-        for y in 0..src {
-            for (x, taps) in t.iter().enumerate() {
-                for c in 0..3 {
-                    rows[(y * dst + x) * 3 + c] = taps.iter().map(|(j, w)| f[(y * src + j) * 3 + c] as f32 * w).sum();
-                }
-            }
-        }
-        for taps in &t {
-            for x in 0..dst {
-                for c in 0..3 {
-                    let v: f32 = taps.iter().map(|(j, w)| rows[(j * dst + x) * 3 + c] * w).sum();
-                    out.push(v.round().clamp(0.0, 255.0) as u8);
-                }
+    for y in 0..src {
+        for (x, taps) in t.iter().enumerate() {
+            for c in 0..3 {
+                rows[(y * dst + x) * 3 + c] = taps.iter().map(|(j, w)| f[(y * src + j) * 3 + c] as f32 * w).sum();
             }
         }
     }
-    out
+    for (y, taps) in t.iter().enumerate() {
+        for x in 0..dst {
+            for c in 0..3 {
+                let v: f32 = taps.iter().map(|(j, w)| rows[(j * dst + x) * 3 + c] * w).sum();
+                out[(y * dst + x) * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
 }
 
 #[cfg(test)]
