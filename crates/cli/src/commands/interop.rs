@@ -201,7 +201,7 @@ pub fn export_h5_cmd(a: ExportH5Args) -> anyhow::Result<()> {
 #[cfg(not(feature = "hdf5"))]
 fn no_hdf5(file: &std::path::Path) -> anyhow::Result<()> {
     anyhow::bail!(
-        "{}: this fastlewm was built without HDF5 support; rebuild with `cargo build --release --features hdf5` (needs the system package libhdf5-dev)",
+        "{}: this fastlewm was built without HDF5 support; rebuild with `cargo build --release -p fastlewm --features hdf5` (needs the system package libhdf5-dev)",
         file.display()
     )
 }
