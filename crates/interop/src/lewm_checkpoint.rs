@@ -241,8 +241,8 @@ pub fn import_lewm(
     let run = RunDir::new(&staging.tmp);
     write_safetensors(&run.weights(), &ours)?;
     WorldModel::load(&model, &run.weights(), &cpu_device())?;
-    let mut train = TrainConfig::paper_defaults(128, 0, 0);
-    train.total_steps = 0;
+    // Not trained here: zero steps, the paper's other settings for the record.
+    let train = TrainConfig::paper_defaults(128, 0, 0);
     let rc = RunConfig {
         format_version: RUN_FORMAT_VERSION,
         model,

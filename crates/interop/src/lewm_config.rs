@@ -254,6 +254,29 @@ mod tests {
     }
 
     #[test]
+    fn only_full_lewm_has_a_lewm_layout() {
+        let fast = ModelConfig::preset("tiny", ModelKind::FastLewm, 2).unwrap();
+        assert!(lewm_config_from_model(&fast).unwrap_err().contains("only LeWM"));
+        let long = ModelConfig::preset("tiny", ModelKind::Lewm, 2)
+            .unwrap()
+            .with_variant(fastlewm_model::Variant::LongAction)
+            .unwrap();
+        assert!(lewm_config_from_model(&long).is_err());
+        // A tiny LeWM (ViT 96 wide, 2 layers) writes its sizes explicitly and reads back.
+        let tiny = ModelConfig::preset("tiny", ModelKind::Lewm, 2).unwrap();
+        let v = lewm_config_from_model(&tiny).unwrap();
+        assert_eq!(v["encoder"]["hidden_size"], 96);
+        let mut back = model_config_from_lewm(&v, 5).unwrap();
+        back.preset = "tiny".into();
+        back.dropout = tiny.dropout;
+        assert_eq!(
+            (back.encoder.clone(), back.lewm.clone()),
+            (tiny.encoder.clone(), tiny.lewm.clone())
+        );
+        assert_eq!(back.action_embedder, tiny.action_embedder);
+    }
+
+    #[test]
     fn training_config_nests_the_model_and_names_the_frameskip() {
         let v = json!({"model": released(), "data": {"dataset": {"frameskip": 2}}});
         let c = model_config_from_lewm(&v, 5).unwrap();
