@@ -223,7 +223,8 @@ impl H5Source {
     }
 
     /// Copies every row into a new dataset at `out`, calling `progress(rows_done)` after each
-    /// block. Rows are checked against `ep_offset`/`ep_len` on the way (episode and step index).
+    /// block. Rows are checked against `ep_offset`/`ep_len` on the way (one episode id per
+    /// episode, step index counting from 0).
     pub fn import(
         &self,
         out: &Path,
@@ -264,6 +265,10 @@ impl H5Source {
         let block = self.chunk_rows * PIXEL_CHUNK_ROWS.div_ceil(self.chunk_rows);
         let mut episode = Episode::default();
         let (mut e, mut t) = (0usize, 0i64);
+        // The file's id of the current episode: ids need not be 0..E (a split of a larger set
+        // may keep its ids); they must be constant over each ep_offset/ep_len episode, and are
+        // renumbered 0..E here.
+        let mut id = 0i64;
         for a in (0..self.rows).step_by(block) {
             let b = (a + block).min(self.rows);
             let frames = pixels
@@ -300,11 +305,14 @@ impl H5Source {
             let fb = size * size * 3;
             for r in a..b {
                 let i = r - a;
-                if ep_idx[i] != e as i64 || step_idx[i] != t {
+                if t == 0 {
+                    id = ep_idx[i];
+                }
+                if ep_idx[i] != id || step_idx[i] != t {
                     return Err(InteropError::file(
                         &self.path,
                         format!(
-                            "row {r}: `{}` {} / `step_idx` {} but ep_offset/ep_len put it at episode {e} step {t}",
+                            "row {r}: `{}` {} / `step_idx` {} but ep_offset/ep_len put it at step {t} of episode {e} (id {id})",
                             self.episode_column, ep_idx[i], step_idx[i]
                         ),
                     ));

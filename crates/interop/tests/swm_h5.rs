@@ -70,6 +70,40 @@ fn h5py_blosc_file_imports_with_every_column() {
 }
 
 #[test]
+fn episode_ids_of_a_split_are_renumbered() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = exported(tmp.path());
+    {
+        let f = h5::File::open_rw(&file).unwrap();
+        let ids: Vec<i32> = (0..250)
+            .map(|r| {
+                if r < 120 {
+                    7
+                } else if r < 151 {
+                    3
+                } else {
+                    40
+                }
+            })
+            .collect();
+        f.dataset("ep_idx").unwrap().write(&ids).unwrap();
+    }
+    let ds = import(&file, &tmp.path().join("ds"), &opts("two-room")).unwrap();
+    assert_eq!(
+        ds.ep_idx()[..],
+        (0..250)
+            .map(|r| if r < 120 {
+                0
+            } else if r < 151 {
+                1
+            } else {
+                2
+            })
+            .collect::<Vec<_>>()[..]
+    );
+}
+
+#[test]
 fn import_resizes_frames() {
     let tmp = tempfile::tempdir().unwrap();
     let mut o = opts("pusht");
@@ -275,6 +309,17 @@ fn inconsistent_episode_indices_are_named() {
     }
     let e = import_error(&file, tmp.path());
     assert!(e.contains("row 130") && e.contains("step_idx"), "{e}");
+    // An episode whose rows disagree on its id.
+    let file = exported(&tmp.path().join("c"));
+    {
+        let f = h5::File::open_rw(&file).unwrap();
+        f.dataset("ep_idx")
+            .unwrap()
+            .write_slice(&[0i32], ndarray::s![125..126])
+            .unwrap();
+    }
+    let e = import_error(&file, tmp.path());
+    assert!(e.contains("row 125: `ep_idx` 0"), "{e}");
     let file = exported(&tmp.path().join("b"));
     {
         let f = h5::File::open_rw(&file).unwrap();
