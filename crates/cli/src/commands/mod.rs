@@ -4,6 +4,7 @@ pub mod dataset;
 pub mod decode;
 pub mod demo;
 pub mod eval;
+pub mod interop;
 pub mod model_info;
 pub mod openloop;
 pub mod probe;
