@@ -80,6 +80,24 @@ fn imported_lewm_checkpoint_plans_and_exports_back() {
     assert_eq!(code, 0, "{err}");
     assert!(ol.join("openloop.json").is_file());
 
+    // bench times the imported checkpoint's plans.
+    let (code, out, err) = fastlewm(&[
+        "bench",
+        "plan",
+        "--run",
+        run.to_str().unwrap(),
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--repeats",
+        "1",
+        "--engine",
+        "fused",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("| lewm | fastlewm |"), "{out}");
+
     let (code, _, err) = fastlewm(&["export-lewm", run.to_str().unwrap(), "--out", exp.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     for f in ["weights.pt", "model.safetensors", "config.json", "action_stats.json"] {

@@ -154,6 +154,28 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
         per_seed[0]["per_episode"], per_seed[1]["per_episode"],
         "seeds drew the same pairs"
     );
+    // Plan timing of the trained runs themselves.
+    let (code, stdout, stderr) = fastlewm(&[
+        "bench",
+        "plan",
+        "--run",
+        out.join("lewm").to_str().unwrap(),
+        "--run",
+        run.to_str().unwrap(),
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--repeats",
+        "1",
+        "--engine",
+        "fused",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("| lewm | fastlewm |") && stdout.contains("| fast-lewm | fastlewm |"),
+        "{stdout}"
+    );
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);

@@ -51,6 +51,10 @@ pub enum Command {
         /// with the engines above; sets up .cache/torch-venv on first use.
         #[arg(long)]
         compare_torch: bool,
+        /// Time these trained (or imported, e.g. `import-lewm`) runs instead of fresh models
+        /// at a preset (repeat the flag); frames come from the run's own env.
+        #[arg(long, conflicts_with_all = ["preset", "compare_torch"])]
+        run: Vec<std::path::PathBuf>,
     },
 }
 
@@ -70,9 +74,16 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             engine,
             json,
             compare_torch,
+            run,
         } => {
             let preset = preset.unwrap_or_else(|| if compare_torch { "paper" } else { "tiny" }.into());
-            if compare_torch {
+            if !run.is_empty() {
+                let setups = run
+                    .iter()
+                    .map(|r| run_setup(r, samples, iterations))
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                bench_setups(setups, "run", &engine, repeats, samples, iterations, json.as_deref())
+            } else if compare_torch {
                 compare_plan(&preset, &engine, repeats, samples, iterations, json.as_deref())
             } else {
                 bench_plan(&preset, &engine, repeats, samples, iterations, json.as_deref())
@@ -124,6 +135,36 @@ struct PlanSetup {
     goal_frame: Vec<u8>,
 }
 
+/// A trained run's model, action statistics and two frames of its env at its image size.
+fn run_setup(dir: &std::path::Path, samples: usize, iterations: usize) -> anyhow::Result<PlanSetup> {
+    let rd = fastlewm_train::RunDir::new(dir);
+    let run = rd.read_config()?;
+    let model = WorldModel::load(&run.model, &rd.weights(), &fastlewm_train::cpu_device())?;
+    let s = run.model.encoder.image_size;
+    let mut env = make_env(&run.env).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    env.reset(1);
+    let frame = env.render(s, s).data;
+    env.reset(2);
+    let goal_frame = env.render(s, s).data;
+    Ok(PlanSetup {
+        planner: Planner {
+            cem: CemConfig {
+                samples,
+                iterations,
+                elites: 30.min(samples),
+                ..Default::default()
+            },
+            beta: 0.0,
+            frameskip: run.model.frameskip,
+            stats: run.action_stats.clone(),
+        },
+        config: run.model,
+        model,
+        frame,
+        goal_frame,
+    })
+}
+
 /// `kind` at `preset` (A = 2) with random weights everywhere (AdaLN-zero layers too, so every
 /// engine does real work), the paper's CEM budget shape, and two Two-Room frames.
 fn plan_setup(preset: &str, kind: ModelKind, samples: usize, iterations: usize) -> anyhow::Result<PlanSetup> {
@@ -169,20 +210,37 @@ fn bench_plan(
     iterations: usize,
     json: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
+    let setups = [ModelKind::Lewm, ModelKind::FastLewm]
+        .into_iter()
+        .map(|kind| plan_setup(preset, kind, samples, iterations))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    bench_setups(setups, preset, engines, repeats, samples, iterations, json)
+}
+
+/// Times every setup on every engine; `preset` labels the rows ("run" for trained runs).
+fn bench_setups(
+    setups: Vec<PlanSetup>,
+    preset: &str,
+    engines: &[EngineKind],
+    repeats: usize,
+    samples: usize,
+    iterations: usize,
+    json: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
     let peak = PEAK_GFLOPS;
     let mut results = Vec::new();
     println!(
         "| model | engine | dynamics / plan (s) | [min, max] | CEM / plan (s) | GFLOP / iteration | GFLOP/s | % of fp32 peak |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for kind in [ModelKind::Lewm, ModelKind::FastLewm] {
+    for setup in setups {
         let PlanSetup {
             config,
             model,
             planner,
             frame,
             goal_frame,
-        } = plan_setup(preset, kind, samples, iterations)?;
+        } = setup;
         let flops = fastlewm_engine::dynamics_flops(&config, samples, 5);
         for &engine in engines {
             let mut m = planning_model(model.clone(), engine)?;
