@@ -1,8 +1,11 @@
-//! Matrix products through the `gemm` crate (the kernel burn-flex uses, AVX-512 when present),
-//! with the bias written first so the product accumulates onto it, and the GELU MLP done in row
-//! tiles so its wide hidden activations stay in cache between the two products.
+//! Matrix products: layers through our packed-weight kernel (`kernel`), the encoder's strided
+//! attention products through the `gemm` crate, and the GELU MLP done in row tiles so its wide
+//! hidden activations stay in cache between the two products.
 
 use gemm::Parallelism;
+use rayon::prelude::*;
+
+use crate::kernel::{MR, matmul_bias};
 
 use crate::gelu::gelu_slice;
 use crate::weights::Dense;
@@ -11,44 +14,25 @@ use crate::weights::Dense;
 pub const ROW_TILE: usize = 64;
 
 /// `y[r, ..] = x[r, ..] W + b` for `rows` rows; row `r` of `x` starts at `r * ldx`, of `y` at
-/// `r * ldy`. `par` splits one product over threads (encoder); the dynamics split candidates
-/// instead and pass `Parallelism::None`.
+/// `r * ldy`. `par` splits the rows over threads in one contiguous share each (encoder); the
+/// dynamics split candidates instead and pass `Parallelism::None`.
 pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], ldy: usize, par: Parallelism) {
-    let (k, n) = (layer.d_in, layer.d_out);
-    if rows == 0 {
+    let threads = match par {
+        Parallelism::Rayon(n) => n.max(1),
+        _ => 1,
+    };
+    let w = layer.packed();
+    if threads == 1 || rows < 2 * MR {
+        matmul_bias(x, rows, ldx, w, &layer.b, y, ldy);
         return;
     }
-    assert!(ldx >= k && ldy >= n);
-    assert!(x.len() >= (rows - 1) * ldx + k, "linear: x too short");
-    assert!(y.len() >= (rows - 1) * ldy + n, "linear: y too short");
-    for r in 0..rows {
-        y[r * ldy..r * ldy + n].copy_from_slice(&layer.b);
-    }
-    // SAFETY: the asserts above bound every index gemm touches: x rows of k at stride ldx,
-    // y rows of n at stride ldy, W dense [k, n].
-    unsafe {
-        gemm::gemm(
-            rows,
-            n,
-            k,
-            y.as_mut_ptr(),
-            1,
-            ldy as isize,
-            true,
-            x.as_ptr(),
-            1,
-            ldx as isize,
-            layer.w.as_ptr(),
-            1,
-            n as isize,
-            1.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            par,
-        );
-    }
+    let share = rows.div_ceil(threads).next_multiple_of(MR);
+    let y = &mut y[..(rows - 1) * ldy + layer.d_out];
+    y.par_chunks_mut(share * ldy).enumerate().for_each(|(i, ys)| {
+        let r0 = i * share;
+        let n = share.min(rows - r0);
+        matmul_bias(&x[r0 * ldx..], n, ldx, w, &layer.b, ys, ldy);
+    });
 }
 
 /// `dst = a b` for general strided operands (the encoder's attention products).

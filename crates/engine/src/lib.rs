@@ -2,7 +2,8 @@
 //! planning (DESIGN §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
 //! burn forward stays the reference, and the tests hold this one to it.
 //!
-//! Reading order: `gelu` (activations) -> `norm` -> `gemm` (products, fused MLP) -> `attention`
+//! Reading order: `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
+//! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
 //! `fast_lewm` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
 
@@ -14,8 +15,10 @@ pub mod fast_lewm;
 pub mod flops;
 pub mod gelu;
 pub mod gemm;
+pub mod kernel;
 pub mod lewm;
 pub mod norm;
+pub mod packed;
 pub mod random;
 pub mod scratch;
 pub mod timing;

@@ -3,11 +3,14 @@
 //! eval-mode BatchNorm folded into the linear before it, two linears with nothing between them
 //! merged into one, and several linears over the same input concatenated into one wide GEMM.
 
+use std::sync::OnceLock;
+
 use burn::module::Param;
 use burn::nn::{BatchNorm, LayerNorm, Linear};
 use burn::prelude::*;
 
 use crate::error::EngineError;
+use crate::packed::PackedMatrix;
 
 /// A float tensor's values, row-major.
 pub fn values<const D: usize>(name: &str, t: Tensor<D>) -> Result<Vec<f32>, EngineError> {
@@ -32,9 +35,29 @@ pub struct Dense {
     pub b: Vec<f32>,
     pub d_in: usize,
     pub d_out: usize,
+    /// `w` in the kernel's panel layout, made on first use (after all folding) and kept.
+    packed: OnceLock<PackedMatrix>,
 }
 
 impl Dense {
+    pub fn new(w: Vec<f32>, b: Vec<f32>, d_in: usize, d_out: usize) -> Self {
+        assert_eq!(w.len(), d_in * d_out);
+        assert_eq!(b.len(), d_out);
+        Self {
+            w,
+            b,
+            d_in,
+            d_out,
+            packed: OnceLock::new(),
+        }
+    }
+
+    /// The weights as the kernel reads them.
+    pub fn packed(&self) -> &PackedMatrix {
+        self.packed
+            .get_or_init(|| PackedMatrix::new(&self.w, self.d_in, self.d_out))
+    }
+
     pub fn from_linear(name: &str, l: &Linear) -> Result<Self, EngineError> {
         let [d_in, d_out] = l.weight.dims();
         let w = param(name, &l.weight)?;
@@ -42,12 +65,13 @@ impl Dense {
             Some(b) => param(name, b)?,
             None => vec![0.0; d_out],
         };
-        Ok(Self { w, b, d_in, d_out })
+        Ok(Self::new(w, b, d_in, d_out))
     }
 
     /// The layer applied to `x * gamma + beta` instead of `x`: W' = diag(gamma) W,
     /// b' = b + beta W (a LayerNorm's affine folded in).
     pub fn after_affine(mut self, a: &Affine) -> Self {
+        self.packed = OnceLock::new();
         let mut bias: Vec<f64> = self.b.iter().map(|v| *v as f64).collect();
         for i in 0..self.d_in {
             let row = &mut self.w[i * self.d_out..(i + 1) * self.d_out];
@@ -63,6 +87,7 @@ impl Dense {
     /// The layer followed by eval-mode BatchNorm: columns scaled by gamma / sqrt(var + eps),
     /// bias moved to (b - mean) * scale + beta.
     pub fn then_batch_norm(mut self, bn: &BatchNormStats) -> Self {
+        self.packed = OnceLock::new();
         let scale: Vec<f64> = (0..self.d_out)
             .map(|j| bn.gamma[j] as f64 / (bn.var[j] as f64 + bn.eps).sqrt())
             .collect();
@@ -96,12 +121,7 @@ impl Dense {
                 (s + next.b[j] as f64) as f32
             })
             .collect();
-        Dense {
-            w,
-            b,
-            d_in: self.d_in,
-            d_out: n,
-        }
+        Dense::new(w, b, self.d_in, n)
     }
 
     /// Several layers over the same input side by side: one GEMM instead of many.
@@ -116,7 +136,7 @@ impl Dense {
             }
         }
         let b = layers.iter().flat_map(|l| l.b.iter().copied()).collect();
-        Dense { w, b, d_in, d_out }
+        Dense::new(w, b, d_in, d_out)
     }
 }
 

@@ -1,0 +1,89 @@
+//! GFLOP/s of the packed-weight kernel against the `gemm` crate (the engine's previous path,
+//! which packs the weights on every call) on the dynamics' product shapes, one thread,
+//! interleaved, median of many repeats.
+//!
+//! `cargo run --release -p fastlewm-engine --example kernel_bench -- [repeats]`
+
+use std::time::Instant;
+
+use fastlewm_engine::kernel::matmul_bias;
+use fastlewm_engine::packed::PackedMatrix;
+
+fn gemm_crate(x: &[f32], rows: usize, k: usize, w: &[f32], n: usize, b: &[f32], y: &mut [f32]) {
+    for r in 0..rows {
+        y[r * n..(r + 1) * n].copy_from_slice(b);
+    }
+    // SAFETY: x [rows, k], w [k, n], y [rows, n], all dense row-major.
+    unsafe {
+        gemm::gemm(
+            rows,
+            n,
+            k,
+            y.as_mut_ptr(),
+            1,
+            n as isize,
+            true,
+            x.as_ptr(),
+            1,
+            k as isize,
+            w.as_ptr(),
+            1,
+            n as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let repeats: usize = std::env::args().nth(1).map_or(200, |s| s.parse().unwrap());
+    // (rows, k, n): predictor fc1 / fc2, modulation fc1 / fc2, prefix qkv, a 64-row MLP tile.
+    let shapes = [
+        (64, 192, 2048),
+        (64, 2048, 192),
+        (64, 192, 768),
+        (64, 768, 576),
+        (110, 192, 576),
+        (110, 768, 192),
+    ];
+    let mut total = (0.0, 0.0, 0.0);
+    for (rows, k, n) in shapes {
+        let x: Vec<f32> = (0..rows * k).map(|i| ((i * 7919) % 1000) as f32 * 1e-3 - 0.5).collect();
+        let w: Vec<f32> = (0..k * n).map(|i| ((i * 104_729) % 1000) as f32 * 1e-3 - 0.5).collect();
+        let b = vec![0.1f32; n];
+        let packed = PackedMatrix::new(&w, k, n);
+        let mut y = vec![0f32; rows * n];
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for _ in 0..repeats {
+            let t = Instant::now();
+            matmul_bias(&x, rows, k, &packed, &b, &mut y, n);
+            ours.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            gemm_crate(&x, rows, k, &w, n, &b, &mut y);
+            theirs.push(t.elapsed().as_secs_f64());
+        }
+        let flop = 2.0 * (rows * k * n) as f64;
+        let (o, g) = (median(ours), median(theirs));
+        total = (total.0 + flop, total.1 + o, total.2 + g);
+        println!(
+            "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s, gemm crate {:6.1} GFLOP/s ({:.2}x)",
+            flop / o / 1e9,
+            flop / g / 1e9,
+            g / o
+        );
+    }
+    println!(
+        "all shapes: packed kernel {:.1} GFLOP/s, gemm crate {:.1} GFLOP/s (one core's fp32 peak 166.4)",
+        total.0 / total.1 / 1e9,
+        total.0 / total.2 / 1e9
+    );
+}

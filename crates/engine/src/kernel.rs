@@ -1,0 +1,273 @@
+//! The fp32 matrix product `y = x W + b` against a [`PackedMatrix`], with an AVX-512 register
+//! tile of `MR x NR` (12 x 32: 24 accumulators) and a portable fallback.
+//!
+//! Blocking, for the dynamics' shapes (a few hundred rows, K = 192 .. 2048, N = 192 .. 2048):
+//! K in blocks of `KC` so one panel block (`KC x NR`, 32 KiB) stays in L1 while every row tile
+//! of the call streams past it. Each step of the kernel is two panel loads and `MR` broadcasts
+//! straight from the rows of `x` (packing `x` as well measured slower: it is read only
+//! `N / NR` times). The bias initialises the accumulators of the first k-block; later blocks add onto
+//! `y`. Edge columns are masked, edge rows use a narrower tile of the same kernel.
+
+use crate::packed::{NR, PackedMatrix};
+
+/// Rows per register tile.
+pub const MR: usize = 12;
+/// Depth of one k-block.
+pub const KC: usize = 256;
+
+/// `y[r, j] = bias[j] + sum_k x[r * ldx + k] W[k, j]` for `rows` rows, `y` row `r` at `r * ldy`.
+pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
+    let (k, n) = (w.k(), w.n());
+    if rows == 0 || n == 0 {
+        return;
+    }
+    assert!(ldx >= k && ldy >= n && bias.len() == n);
+    assert!(x.len() >= (rows - 1) * ldx + k, "matmul: x too short");
+    assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
+    if k == 0 {
+        for r in 0..rows {
+            y[r * ldy..r * ldy + n].copy_from_slice(bias);
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: the CPU has AVX-512F and FMA; the asserts above bound every row and column
+        // the kernel reads from x or writes to y.
+        unsafe { avx512::matmul(x, rows, ldx, w, bias, y, ldy) };
+        return;
+    }
+    portable(x, rows, ldx, w, bias, y, ldy);
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx512() -> bool {
+    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+}
+
+/// The same product without SIMD intrinsics (any CPU; also the kernel's test reference for the
+/// panel walk).
+pub fn portable(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
+    let (k, n) = (w.k(), w.n());
+    for r in 0..rows {
+        y[r * ldy..r * ldy + n].copy_from_slice(bias);
+    }
+    for p in 0..w.panels() {
+        let (c0, cols) = (p * NR, NR.min(n - p * NR));
+        let panel = w.block(p, 0, k);
+        for r in 0..rows {
+            let mut acc = [0f32; NR];
+            for (kk, wrow) in panel.chunks_exact(NR).enumerate() {
+                let a = x[r * ldx + kk];
+                acc.iter_mut().zip(wrow).for_each(|(acc, w)| *acc = a.mul_add(*w, *acc));
+            }
+            y[r * ldy + c0..r * ldy + c0 + cols]
+                .iter_mut()
+                .zip(&acc)
+                .for_each(|(y, a)| *y += a);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{KC, MR};
+    use crate::packed::{NR, PackedMatrix};
+
+    /// # Safety
+    /// AVX-512F and FMA present; `x`, `y`, `bias` as checked by [`super::matmul_bias`].
+    #[target_feature(enable = "avx512f,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn matmul(
+        x: &[f32],
+        rows: usize,
+        ldx: usize,
+        w: &PackedMatrix,
+        bias: &[f32],
+        y: &mut [f32],
+        ldy: usize,
+    ) {
+        let (k, n) = (w.k(), w.n());
+        let yp = y.as_mut_ptr();
+        for k0 in (0..k).step_by(KC) {
+            let kc = KC.min(k - k0);
+            for p in 0..w.panels() {
+                let c0 = p * NR;
+                let cols = NR.min(n - c0);
+                let mask = if cols == NR { u32::MAX } else { (1u32 << cols) - 1 };
+                let b = w.block(p, k0, kc).as_ptr();
+                let init = (k0 == 0).then(|| bias[c0..].as_ptr());
+                for t0 in (0..rows).step_by(MR) {
+                    let (a, lda) = (x[t0 * ldx + k0..].as_ptr(), ldx);
+                    // SAFETY: rows t0..t0 + r of y exist (checked by the caller) and columns
+                    // c0..c0 + cols < n <= ldy; the mask keeps every access inside them.
+                    let c = unsafe { yp.add(t0 * ldy + c0) };
+                    // SAFETY: a: r rows of kc floats at stride ldx (checked by the caller), b: kc * NR
+                    // floats; see above for c.
+                    unsafe {
+                        match MR.min(rows - t0) {
+                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, mask),
+                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, mask),
+                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, mask),
+                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, mask),
+                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, mask),
+                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, mask),
+                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, mask),
+                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, mask),
+                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, mask),
+                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, mask),
+                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, mask),
+                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, mask),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// One `R x NR` tile: `c = init + a b` (`init` the bias row, or `c` itself when `None`).
+    ///
+    /// # Safety
+    /// AVX-512F and FMA present; `a` holds `R` rows of `kc` floats at stride `lda`, `b` `kc * NR`; `c` rows
+    /// `0..R` at stride `ldc` are valid for the columns set in `mask`, as is `init`.
+    #[target_feature(enable = "avx512f,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tile<const R: usize>(
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        kc: usize,
+        c: *mut f32,
+        ldc: usize,
+        init: Option<*const f32>,
+        mask: u32,
+    ) {
+        let (lo, hi) = (mask as u16, (mask >> 16) as u16);
+        let mut acc0 = [_mm512_setzero_ps(); R];
+        let mut acc1 = [_mm512_setzero_ps(); R];
+        // SAFETY (all blocks below): the pointer ranges are those the contract names; masked
+        // loads and stores touch only the columns in `mask`.
+        match init {
+            Some(bias) => unsafe {
+                let (b0, b1) = (_mm512_maskz_loadu_ps(lo, bias), _mm512_maskz_loadu_ps(hi, bias.add(16)));
+                for i in 0..R {
+                    acc0[i] = b0;
+                    acc1[i] = b1;
+                }
+            },
+            None => unsafe {
+                for i in 0..R {
+                    acc0[i] = _mm512_maskz_loadu_ps(lo, c.add(i * ldc));
+                    acc1[i] = _mm512_maskz_loadu_ps(hi, c.add(i * ldc + 16));
+                }
+            },
+        }
+        for kk in 0..kc {
+            unsafe {
+                let b0 = _mm512_loadu_ps(b.add(kk * NR));
+                let b1 = _mm512_loadu_ps(b.add(kk * NR + 16));
+                for i in 0..R {
+                    let av = _mm512_set1_ps(*a.add(i * lda + kk));
+                    acc0[i] = _mm512_fmadd_ps(av, b0, acc0[i]);
+                    acc1[i] = _mm512_fmadd_ps(av, b1, acc1[i]);
+                }
+            }
+        }
+        for i in 0..R {
+            unsafe {
+                _mm512_mask_storeu_ps(c.add(i * ldc), lo, acc0[i]);
+                _mm512_mask_storeu_ps(c.add(i * ldc + 16), hi, acc1[i]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s as f32 / u32::MAX as f32) - 0.5
+            })
+            .collect()
+    }
+
+    /// `x W + b` in f64, row-major, for strided x.
+    fn naive(x: &[f32], rows: usize, ldx: usize, w: &[f32], b: &[f32], k: usize, n: usize) -> Vec<f64> {
+        let mut y = vec![0f64; rows * n];
+        for r in 0..rows {
+            for j in 0..n {
+                let s: f64 = (0..k).map(|t| x[r * ldx + t] as f64 * w[t * n + j] as f64).sum();
+                y[r * n + j] = s + b[j] as f64;
+            }
+        }
+        y
+    }
+
+    fn check(rows: usize, k: usize, n: usize, ldx: usize, ldy: usize, simd: bool) {
+        let x = values(rows.max(1) * ldx, 1 + rows as u32);
+        let w = values(k * n, 7 + k as u32);
+        let b = values(n, 3 + n as u32);
+        let packed = PackedMatrix::new(&w, k, n);
+        // Poison the gaps between rows: they must survive untouched.
+        let mut y = vec![f32::NAN; rows.max(1) * ldy];
+        if simd {
+            matmul_bias(&x, rows, ldx, &packed, &b, &mut y, ldy);
+        } else {
+            portable(&x, rows, ldx, &packed, &b, &mut y, ldy);
+        }
+        let want = naive(&x, rows, ldx, &w, &b, k, n);
+        for r in 0..rows {
+            for j in 0..ldy {
+                let got = y[r * ldy + j];
+                if j < n {
+                    let e = (got as f64 - want[r * n + j]).abs();
+                    assert!(
+                        e <= 1e-5 * (k as f64).sqrt().max(1.0),
+                        "[{rows}x{k}x{n}] ({r}, {j}): {got} vs {}",
+                        want[r * n + j]
+                    );
+                } else {
+                    assert!(got.is_nan(), "[{rows}x{k}x{n}] wrote past the row at ({r}, {j})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn odd_shapes_edge_tiles_and_k_blocks_match_a_naive_product() {
+        for simd in [true, false] {
+            for (rows, k, n) in [
+                (1, 1, 1),
+                (13, 7, 33),
+                (12, 192, 32),
+                (25, 300, 70),
+                (5, 513, 31),
+                (37, 256, 64),
+                (11, 257, 96),
+                (24, 40, 17),
+                (110, 192, 576),
+            ] {
+                check(rows, k, n, k, n, simd);
+                check(rows, k, n, k + 5, n + 3, simd);
+            }
+        }
+    }
+
+    #[test]
+    fn empty_inner_dimension_gives_the_bias() {
+        let packed = PackedMatrix::new(&[], 0, 3);
+        let mut y = vec![0f32; 6];
+        matmul_bias(&[], 2, 0, &packed, &[1.0, 2.0, 3.0], &mut y, 3);
+        assert_eq!(y, [1.0, 2.0, 3.0, 1.0, 2.0, 3.0]);
+    }
+}
