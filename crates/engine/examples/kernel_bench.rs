@@ -1,11 +1,13 @@
 //! GFLOP/s of the packed-weight kernel against the `gemm` crate (the engine's previous path,
-//! which packs the weights on every call) on the dynamics' product shapes, one thread,
-//! interleaved, median of many repeats.
+//! which packs the weights on every call) and the bf16 AMX kernel, on the dynamics' product
+//! shapes, one thread, interleaved, best of many repeats, weights cycled through copies so they
+//! come from L3 as in a plan.
 //!
 //! `cargo run --release -p fastlewm-engine --example kernel_bench -- [repeats]`
 
 use std::time::Instant;
 
+use fastlewm_engine::bf16::PackedBf16;
 use fastlewm_engine::kernel::matmul_bias;
 use fastlewm_engine::packed::PackedMatrix;
 
@@ -39,9 +41,12 @@ fn gemm_crate(x: &[f32], rows: usize, k: usize, w: &[f32], n: usize, b: &[f32], 
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+/// Weight copies cycled through (see above).
+const COPIES: usize = 8;
+
+/// The fastest repeat: on a shared machine the least disturbed one.
+fn best(v: Vec<f64>) -> f64 {
+    v.into_iter().fold(f64::INFINITY, f64::min)
 }
 
 fn main() {
@@ -60,25 +65,38 @@ fn main() {
         let x: Vec<f32> = (0..rows * k).map(|i| ((i * 7919) % 1000) as f32 * 1e-3 - 0.5).collect();
         let w: Vec<f32> = (0..k * n).map(|i| ((i * 104_729) % 1000) as f32 * 1e-3 - 0.5).collect();
         let b = vec![0.1f32; n];
-        let packed = PackedMatrix::new(&w, k, n);
+        // Enough copies (> 2 MiB L2 each round) that the weights come from L3, as in a plan.
+        let plain: Vec<Vec<f32>> = (0..COPIES).map(|_| w.clone()).collect();
+        let copies: Vec<PackedMatrix> = (0..COPIES).map(|_| PackedMatrix::new(&w, k, n)).collect();
         let mut y = vec![0f32; rows * n];
-        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
-        for _ in 0..repeats {
+        let amx = fastlewm_engine::bf16::amx_available();
+        let bf: Vec<PackedBf16> = (0..if amx { COPIES } else { 0 })
+            .map(|_| PackedBf16::new(&w, k, n))
+            .collect();
+        let (mut ours, mut theirs, mut amx_t) = (Vec::new(), Vec::new(), vec![f64::INFINITY]);
+        for i in 0..repeats {
             let t = Instant::now();
-            matmul_bias(&x, rows, k, &packed, &b, &mut y, n);
+            matmul_bias(&x, rows, k, &copies[i % COPIES], &b, &mut y, n);
             ours.push(t.elapsed().as_secs_f64());
+            if amx {
+                let t = Instant::now();
+                fastlewm_engine::bf16::matmul_bias(&x, rows, k, &bf[i % COPIES], &b, &mut y, n);
+                amx_t.push(t.elapsed().as_secs_f64());
+            }
             let t = Instant::now();
-            gemm_crate(&x, rows, k, &w, n, &b, &mut y);
+            gemm_crate(&x, rows, k, &plain[i % COPIES], n, &b, &mut y);
             theirs.push(t.elapsed().as_secs_f64());
         }
         let flop = 2.0 * (rows * k * n) as f64;
-        let (o, g) = (median(ours), median(theirs));
+        let (o, g, a) = (best(ours), best(theirs), best(amx_t));
         total = (total.0 + flop, total.1 + o, total.2 + g);
         println!(
-            "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s, gemm crate {:6.1} GFLOP/s ({:.2}x)",
+            "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s, gemm crate {:6.1} GFLOP/s ({:.2}x), \
+             bf16 AMX {:6.1} GFLOP/s",
             flop / o / 1e9,
             flop / g / 1e9,
-            g / o
+            g / o,
+            flop / a / 1e9
         );
     }
     println!(

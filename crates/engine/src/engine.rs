@@ -9,6 +9,7 @@ use fastlewm_model::{Dynamics, ModelConfig, ModelKind, Variant, WorldModel};
 use fastlewm_plan::PlanningModel;
 use rayon::prelude::*;
 
+use crate::bf16::{Precision, with_precision};
 use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
 use crate::lewm::LewmWeights;
@@ -38,6 +39,8 @@ pub struct Engine {
     dynamics: DynamicsWeights,
     pool: ScratchPool,
     state_cache: Mutex<StateCache>,
+    /// Number format of the dynamics' products (the encoder always runs fp32).
+    precision: Precision,
 }
 
 impl Engine {
@@ -54,7 +57,24 @@ impl Engine {
             dynamics,
             pool: ScratchPool::default(),
             state_cache: Mutex::new(StateCache::default()),
+            precision: Precision::F32,
         })
+    }
+
+    /// The engine with its dynamics' products in `p`. `Precision::Bf16` needs AMX (and Linux's
+    /// permission for it); where it is missing this is an error, not a silent fp32 run.
+    pub fn with_precision(mut self, p: Precision) -> Result<Self, EngineError> {
+        if p == Precision::Bf16 && !crate::bf16::amx_available() {
+            return Err(EngineError::Unsupported(
+                "bf16 needs AMX-BF16 and the kernel's tile-data permission",
+            ));
+        }
+        self.precision = p;
+        Ok(self)
+    }
+
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -128,7 +148,7 @@ impl Engine {
                 out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
                     let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
-                    w.predict_chunk(zc, bc, c, m, o, &mut s);
+                    with_precision(self.precision, || w.predict_chunk(zc, bc, c, m, o, &mut s));
                     self.pool.put(s);
                 });
             }
@@ -138,7 +158,7 @@ impl Engine {
                     if cache.z != z[..d] {
                         let mut s = self.pool.take();
                         let mut kv = vec![0f32; w.state_kv_len()];
-                        w.state_kv(&z[..d], 1, &mut s, &mut kv);
+                        with_precision(self.precision, || w.state_kv(&z[..d], 1, &mut s, &mut kv));
                         self.pool.put(s);
                         cache.z = z[..d].to_vec();
                         cache.kv = kv;
@@ -150,7 +170,7 @@ impl Engine {
                 out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
                     let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
-                    match &cache {
+                    with_precision(self.precision, || match &cache {
                         Some(kv) => w.predict_chunk(zc, kv, bc, c, m, o, &mut s),
                         None => {
                             let mut kv = std::mem::take(&mut s.kv);
@@ -161,7 +181,7 @@ impl Engine {
                             w.predict_chunk(zc, &kv, bc, c, m, o, &mut s);
                             s.kv = kv;
                         }
-                    }
+                    });
                     self.pool.put(s);
                 });
             }

@@ -14,4 +14,7 @@ pub enum EngineError {
         expected: String,
         got: String,
     },
+    /// A requested mode this CPU or OS cannot run.
+    #[error("unsupported here: {0}")]
+    Unsupported(&'static str),
 }

@@ -5,6 +5,7 @@
 use gemm::Parallelism;
 use rayon::prelude::*;
 
+use crate::bf16::{self, Precision};
 use crate::kernel::{MR, matmul_bias};
 
 use crate::gelu::gelu_slice;
@@ -21,6 +22,11 @@ pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], 
         Parallelism::Rayon(n) => n.max(1),
         _ => 1,
     };
+    if bf16::current() == Precision::Bf16 && bf16::amx_available() {
+        // Dynamics only (one thread per candidate chunk), so no row split here.
+        bf16::matmul_bias(x, rows, ldx, layer.packed_bf16(), &layer.b, y, ldy);
+        return;
+    }
     let w = layer.packed();
     if threads == 1 || rows < 2 * MR {
         matmul_bias(x, rows, ldx, w, &layer.b, y, ldy);

@@ -9,6 +9,7 @@
 
 pub mod action;
 pub mod attention;
+pub mod bf16;
 pub mod engine;
 mod error;
 pub mod fast_lewm;
@@ -26,6 +27,7 @@ pub mod transformer;
 pub mod vit;
 pub mod weights;
 
+pub use bf16::Precision;
 pub use engine::Engine;
 pub use error::EngineError;
 pub use flops::{DynamicsFlops, dynamics_flops};

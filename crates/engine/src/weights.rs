@@ -9,6 +9,7 @@ use burn::module::Param;
 use burn::nn::{BatchNorm, LayerNorm, Linear};
 use burn::prelude::*;
 
+use crate::bf16::PackedBf16;
 use crate::error::EngineError;
 use crate::packed::PackedMatrix;
 
@@ -37,6 +38,8 @@ pub struct Dense {
     pub d_out: usize,
     /// `w` in the kernel's panel layout, made on first use (after all folding) and kept.
     packed: OnceLock<PackedMatrix>,
+    /// The same in bf16 AMX tiles, made only if a bf16 engine runs this layer.
+    packed_bf16: OnceLock<PackedBf16>,
 }
 
 impl Dense {
@@ -49,7 +52,14 @@ impl Dense {
             d_in,
             d_out,
             packed: OnceLock::new(),
+            packed_bf16: OnceLock::new(),
         }
+    }
+
+    /// The weights as the AMX bf16 kernel reads them.
+    pub fn packed_bf16(&self) -> &PackedBf16 {
+        self.packed_bf16
+            .get_or_init(|| PackedBf16::new(&self.w, self.d_in, self.d_out))
     }
 
     /// The weights as the kernel reads them.
@@ -72,6 +82,7 @@ impl Dense {
     /// b' = b + beta W (a LayerNorm's affine folded in).
     pub fn after_affine(mut self, a: &Affine) -> Self {
         self.packed = OnceLock::new();
+        self.packed_bf16 = OnceLock::new();
         let mut bias: Vec<f64> = self.b.iter().map(|v| *v as f64).collect();
         for i in 0..self.d_in {
             let row = &mut self.w[i * self.d_out..(i + 1) * self.d_out];
@@ -88,6 +99,7 @@ impl Dense {
     /// bias moved to (b - mean) * scale + beta.
     pub fn then_batch_norm(mut self, bn: &BatchNormStats) -> Self {
         self.packed = OnceLock::new();
+        self.packed_bf16 = OnceLock::new();
         let scale: Vec<f64> = (0..self.d_out)
             .map(|j| bn.gamma[j] as f64 / (bn.var[j] as f64 + bn.eps).sqrt())
             .collect();

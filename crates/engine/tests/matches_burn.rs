@@ -231,3 +231,30 @@ fn bad_shapes_are_errors() {
     assert!(engine.predict(&[0.0; 47], &[0.0; 50], 1, 5).is_err());
     assert!(engine.predict(&[0.0; 48], &[0.0; 49], 1, 5).is_err());
 }
+
+#[test]
+fn bf16_dynamics_stay_close_to_fp32() {
+    // Where AMX runs, the bf16 engine's latents stay within bf16's rounding of the fp32 ones
+    // (a few parts in a thousand of the scale), and really differ (so bf16 really ran).
+    if !fastlewm_engine::bf16::amx_available() {
+        eprintln!("no AMX here: skipped");
+        return;
+    }
+    for kind in [ModelKind::FastLewm, ModelKind::Lewm] {
+        let config = small_config(kind, Variant::Full);
+        let (model, _) = random_model(&config, 41);
+        let fp32 = Engine::from_model(&model).unwrap();
+        let bf16 = Engine::from_model(&model)
+            .unwrap()
+            .with_precision(fastlewm_engine::Precision::Bf16)
+            .unwrap();
+        let (d, bd, batch) = (config.latent_dim, 10, 37);
+        let blocks = normal(batch * 5 * bd, 5);
+        let z = normal(d, 6);
+        let a = fp32.predict(&z, &blocks, batch, 5).unwrap();
+        let b = bf16.predict(&z, &blocks, batch, 5).unwrap();
+        let (diff, scale) = rel_diff(&b, &a);
+        eprintln!("{kind:?} bf16 vs fp32: rel diff {diff:e}, scale {scale}");
+        assert!(diff < 3e-2 && diff > 1e-6, "{kind:?} bf16 vs fp32: rel diff {diff:e}");
+    }
+}

@@ -1,0 +1,60 @@
+//! The dynamics of CEM iterations alone (one `predict` of 300 candidates x H = 5 per iteration)
+//! at a preset, on randomised weights: wall-clock GFLOP/s and GFLOP per CPU-second of this
+//! process. On a machine shared with other work the second is the steadier figure (the CPU time
+//! only counts while our threads run); times the thread count it estimates the idle throughput.
+//!
+//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds]`
+
+use std::time::Instant;
+
+use burn::prelude::*;
+use fastlewm_engine::{Engine, dynamics_flops, randomise};
+use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
+
+/// User + system CPU seconds of this process so far (Linux; 0 elsewhere).
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')').map_or(0, |i| i + 2)..];
+    let f: Vec<f64> = rest.split(' ').map(|v| v.parse().unwrap_or(0.0)).collect();
+    (f[11] + f[12]) / 100.0
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let preset = args.first().map_or("paper", String::as_str);
+    let iterations: usize = args.get(1).map_or(Ok(30), |s| s.parse())?;
+    let kinds = args.get(2).map_or("fast-lewm,lewm", String::as_str);
+    let (candidates, horizon, a) = (300, 5, 2);
+    let threads = rayon::current_num_threads();
+    for kind in kinds.split(',') {
+        let kind: ModelKind = kind.parse()?;
+        let config = ModelConfig::preset(preset, kind, a)?;
+        let device = Device::flex();
+        device.seed(0);
+        let engine = Engine::from_model(&randomise(WorldModel::new(&config, &device)?, 0.05))?;
+        let d = config.latent_dim;
+        let pb = engine.planner_block_dim();
+        let z: Vec<f32> = (0..d).map(|i| ((i * 37) % 17) as f32 / 17.0 - 0.5).collect();
+        let blocks: Vec<f32> = (0..candidates * horizon * pb)
+            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+            .collect();
+        engine.predict(&z, &blocks, candidates, horizon)?;
+        let (t0, c0) = (Instant::now(), cpu_seconds());
+        for _ in 0..iterations {
+            std::hint::black_box(engine.predict(&z, &blocks, candidates, horizon)?);
+        }
+        let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
+        let flop = dynamics_flops(&config, candidates, horizon).executed * iterations as f64;
+        println!(
+            "{kind:?} {preset}: {iterations} iterations in {wall:.3} s wall ({:.1} GFLOP/s), {cpu:.2} CPU-s \
+             ({:.1} GFLOP per CPU-s, x {threads} threads = {:.1})",
+            flop / wall / 1e9,
+            flop / cpu / 1e9,
+            flop / cpu / 1e9 * threads as f64
+        );
+    }
+    Ok(())
+}
