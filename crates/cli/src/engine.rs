@@ -5,7 +5,7 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
-use fastlewm_engine::Engine;
+use fastlewm_engine::{Engine, Precision};
 use fastlewm_model::{ModelConfig, ModelKind, Variant, WorldModel, frames_tensor};
 use fastlewm_plan::PlanningModel;
 use fastlewm_train::{RunConfig, RunDir, cpu_device};
@@ -18,6 +18,8 @@ pub enum EngineKind {
     Fused,
     /// burn's own forward on the flex backend (the reference).
     Burn,
+    /// The fused engine with its dynamics in bf16 on AMX (opt-in; an error without AMX).
+    FusedBf16,
 }
 
 impl EngineKind {
@@ -25,6 +27,7 @@ impl EngineKind {
         match self {
             EngineKind::Fused => "fastlewm",
             EngineKind::Burn => "burn",
+            EngineKind::FusedBf16 => "fastlewm-bf16",
         }
     }
 }
@@ -54,6 +57,7 @@ pub struct LoadedRun {
 pub fn planning_model(model: WorldModel, kind: EngineKind) -> anyhow::Result<Box<dyn PlanningModel>> {
     Ok(match kind {
         EngineKind::Fused => Box::new(Engine::from_model(&model)?),
+        EngineKind::FusedBf16 => Box::new(Engine::from_model(&model)?.with_precision(Precision::Bf16)?),
         EngineKind::Burn => Box::new(BurnEngine {
             model,
             device: cpu_device(),

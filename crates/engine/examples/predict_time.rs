@@ -3,12 +3,12 @@
 //! process. On a machine shared with other work the second is the steadier figure (the CPU time
 //! only counts while our threads run); times the thread count it estimates the idle throughput.
 //!
-//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds]`
+//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds] [f32,bf16]`
 
 use std::time::Instant;
 
 use burn::prelude::*;
-use fastlewm_engine::{Engine, dynamics_flops, randomise};
+use fastlewm_engine::{Engine, Precision, dynamics_flops, randomise};
 use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 
 /// User + system CPU seconds of this process so far (Linux; 0 elsewhere).
@@ -27,6 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let preset = args.first().map_or("paper", String::as_str);
     let iterations: usize = args.get(1).map_or(Ok(30), |s| s.parse())?;
     let kinds = args.get(2).map_or("fast-lewm,lewm", String::as_str);
+    let precisions = args.get(3).map_or("f32", String::as_str);
     let (candidates, horizon, a) = (300, 5, 2);
     let threads = rayon::current_num_threads();
     for kind in kinds.split(',') {
@@ -34,27 +35,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let config = ModelConfig::preset(preset, kind, a)?;
         let device = Device::flex();
         device.seed(0);
-        let engine = Engine::from_model(&randomise(WorldModel::new(&config, &device)?, 0.05))?;
-        let d = config.latent_dim;
-        let pb = engine.planner_block_dim();
-        let z: Vec<f32> = (0..d).map(|i| ((i * 37) % 17) as f32 / 17.0 - 0.5).collect();
-        let blocks: Vec<f32> = (0..candidates * horizon * pb)
-            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
-            .collect();
-        engine.predict(&z, &blocks, candidates, horizon)?;
-        let (t0, c0) = (Instant::now(), cpu_seconds());
-        for _ in 0..iterations {
-            std::hint::black_box(engine.predict(&z, &blocks, candidates, horizon)?);
-        }
-        let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-        let flop = dynamics_flops(&config, candidates, horizon).executed * iterations as f64;
-        println!(
-            "{kind:?} {preset}: {iterations} iterations in {wall:.3} s wall ({:.1} GFLOP/s), {cpu:.2} CPU-s \
+        let model = randomise(WorldModel::new(&config, &device)?, 0.05);
+        for precision in precisions.split(',') {
+            let p = if precision == "bf16" {
+                Precision::Bf16
+            } else {
+                Precision::F32
+            };
+            let engine = Engine::from_model(&model)?.with_precision(p)?;
+            let d = config.latent_dim;
+            let pb = engine.planner_block_dim();
+            let z: Vec<f32> = (0..d).map(|i| ((i * 37) % 17) as f32 / 17.0 - 0.5).collect();
+            let blocks: Vec<f32> = (0..candidates * horizon * pb)
+                .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+                .collect();
+            engine.predict(&z, &blocks, candidates, horizon)?;
+            let (t0, c0) = (Instant::now(), cpu_seconds());
+            for _ in 0..iterations {
+                std::hint::black_box(engine.predict(&z, &blocks, candidates, horizon)?);
+            }
+            let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
+            let flop = dynamics_flops(&config, candidates, horizon).executed * iterations as f64;
+            println!(
+                "{kind:?} {preset} {precision}: {iterations} iterations in {wall:.3} s wall ({:.1} GFLOP/s), {cpu:.2} CPU-s \
              ({:.1} GFLOP per CPU-s, x {threads} threads = {:.1})",
-            flop / wall / 1e9,
-            flop / cpu / 1e9,
-            flop / cpu / 1e9 * threads as f64
-        );
+                flop / wall / 1e9,
+                flop / cpu / 1e9,
+                flop / cpu / 1e9 * threads as f64
+            );
+        }
     }
     Ok(())
 }

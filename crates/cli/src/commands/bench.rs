@@ -189,7 +189,7 @@ fn bench_plan(
             let goal = m.encode(&goal_frame, 1);
             let t = fastlewm_engine::time_plan(m.as_mut(), &planner, &frame, &goal, repeats)?;
             let gflop = match engine {
-                EngineKind::Fused => flops.executed,
+                EngineKind::Fused | EngineKind::FusedBf16 => flops.executed,
                 EngineKind::Burn => flops.reference,
             } / 1e9;
             let gflops = gflop * iterations as f64 / t.dynamics_s;
@@ -441,7 +441,7 @@ fn compare_plan(
     for (mi, m) in models.iter().enumerate() {
         for (ci, &c) in contenders.iter().enumerate() {
             let gflop = match c {
-                Contender::Ours(EngineKind::Fused) => m.flops.executed,
+                Contender::Ours(EngineKind::Fused | EngineKind::FusedBf16) => m.flops.executed,
                 Contender::Ours(EngineKind::Burn) => m.flops.reference,
                 Contender::Torch(_) => torch.model(m.name).map_or(f64::NAN, |t| t.flop_per_iteration),
             } / 1e9;
