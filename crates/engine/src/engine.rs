@@ -18,7 +18,7 @@ use crate::vit::VitWeights;
 
 /// Candidates per task: enough rows for efficient GEMMs, few enough that a chunk's
 /// activations stay in cache, and a multiple of tasks per thread for balance.
-const TARGET_CHUNK: usize = 24;
+const TARGET_CHUNK: usize = 48;
 
 enum DynamicsWeights {
     Lewm(LewmWeights),

@@ -13,7 +13,7 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::gemm::{ROW_TILE, gelu_mlp, linear, row_tiles};
 use crate::norm::{layer_norm, layer_norm_affine, modulated_row};
 use crate::scratch::{Scratch, grow};
 use crate::transformer::PreNormBlock;
@@ -264,8 +264,7 @@ impl FastLewmWeights {
         }
         for b in &self.predictor {
             let mh = b.mod_fc1.d_out;
-            for start in (0..rows).step_by(ROW_TILE) {
-                let n = ROW_TILE.min(rows - start);
+            for (start, n) in row_tiles(rows) {
                 let m1 = grow(&mut s.c, n * mh);
                 linear(&prefixes[start * d..], n, d, &b.mod_fc1, m1, mh, Parallelism::None);
                 silu_slice(m1);

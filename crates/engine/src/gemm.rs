@@ -11,8 +11,8 @@ use crate::kernel::{MR, matmul_bias};
 use crate::gelu::gelu_slice;
 use crate::weights::Dense;
 
-/// Rows of the MLP's hidden layer kept live at once (64 x 2048 floats = 512 KiB, in L2).
-pub const ROW_TILE: usize = 64;
+/// Rows of the MLP's hidden layer kept live at once (160 x 2048 floats = 1.25 MiB, in L2).
+pub const ROW_TILE: usize = 160;
 
 /// `y[r, ..] = x[r, ..] W + b` for `rows` rows; row `r` of `x` starts at `r * ldx`, of `y` at
 /// `r * ldy`. `par` splits the rows over threads in one contiguous share each (encoder); the
@@ -92,13 +92,22 @@ pub fn product(
 /// `hidden` is scratch of at least `ROW_TILE * fc1.d_out`.
 pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], par: Parallelism) {
     let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
-    for start in (0..rows).step_by(ROW_TILE) {
-        let r = ROW_TILE.min(rows - start);
+    for (start, r) in row_tiles(rows) {
         let hid = &mut hidden[..r * h];
         linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
         gelu_slice(hid);
         linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
     }
+}
+
+/// `rows` split into near-equal tiles of at most ROW_TILE rows, as (start, rows): 190 rows are
+/// two tiles of 95, not 160 + 30 (a short tile reuses each weight panel for few rows).
+pub fn row_tiles(rows: usize) -> impl Iterator<Item = (usize, usize)> {
+    let tiles = rows.div_ceil(ROW_TILE).max(1);
+    (0..tiles).map(move |t| {
+        let (base, extra) = (rows / tiles, rows % tiles);
+        (t * base + t.min(extra), base + usize::from(t < extra))
+    })
 }
 
 /// Parallelism for a product that should use every rayon thread.
