@@ -2,20 +2,24 @@
 //! planning (DESIGN §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
 //! burn forward stays the reference, and the tests hold this one to it.
 //!
-//! Reading order: `gelu` (activations) -> `norm` -> `gemm` (products, fused MLP) -> `attention`
+//! Reading order: `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
+//! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
 //! `fast_lewm` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
 
 pub mod action;
 pub mod attention;
+pub mod bf16;
 pub mod engine;
 mod error;
 pub mod fast_lewm;
 pub mod flops;
 pub mod gelu;
 pub mod gemm;
+pub mod kernel;
 pub mod lewm;
 pub mod norm;
+pub mod packed;
 pub mod random;
 pub mod scratch;
 pub mod timing;
@@ -23,6 +27,7 @@ pub mod transformer;
 pub mod vit;
 pub mod weights;
 
+pub use bf16::Precision;
 pub use engine::Engine;
 pub use error::EngineError;
 pub use flops::{DynamicsFlops, dynamics_flops};
