@@ -32,6 +32,28 @@ impl EngineKind {
     }
 }
 
+/// Arithmetic of the planning dynamics (`--precision`): fp32, or bf16 on AMX through the fused
+/// engine (the same as `--engine fused-bf16`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum PrecisionArg {
+    #[default]
+    Fp32,
+    Bf16,
+}
+
+impl EngineKind {
+    /// This engine at `precision`: bf16 turns the fused engine into its bf16 form; burn has none.
+    pub fn at(self, precision: PrecisionArg) -> anyhow::Result<EngineKind> {
+        match (self, precision) {
+            (_, PrecisionArg::Fp32) => Ok(self),
+            (EngineKind::Fused | EngineKind::FusedBf16, PrecisionArg::Bf16) => Ok(EngineKind::FusedBf16),
+            (EngineKind::Burn, PrecisionArg::Bf16) => {
+                anyhow::bail!("--precision bf16: only the fused engine has a bf16 path (not --engine burn)")
+            }
+        }
+    }
+}
+
 /// (model, variant) names as reports print them.
 pub fn model_names(c: &ModelConfig) -> (&'static str, &'static str) {
     let kind = match c.kind {

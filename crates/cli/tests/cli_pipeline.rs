@@ -176,6 +176,16 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
         stdout.contains("| lewm | fastlewm |") && stdout.contains("| fast-lewm | fastlewm |"),
         "{stdout}"
     );
+    // bf16 dynamics: the fused engine's opt-in precision; burn has none.
+    let (code, _, stderr) = quick_eval(&run, &data, &["--engine", "burn", "--precision", "bf16"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("--precision bf16"), "{stderr}");
+    let (code, stdout, stderr) = quick_eval(&run, &data, &["--precision", "bf16"]);
+    if code == 0 {
+        assert!(stdout.contains("| two-room | fast-lewm | full |"), "{stdout}");
+    } else {
+        assert!(stderr.contains("AMX"), "a CPU without AMX must say so: {stderr}");
+    }
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);

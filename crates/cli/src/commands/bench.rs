@@ -44,6 +44,9 @@ pub enum Command {
         /// Engines to time, in this order.
         #[arg(long, value_enum, value_delimiter = ',', default_value = "fused,burn")]
         engine: Vec<EngineKind>,
+        /// bf16: time the fused engines in bf16 on AMX (the same as `--engine fused-bf16`).
+        #[arg(long, value_enum, default_value_t = crate::engine::PrecisionArg::Fp32)]
+        precision: crate::engine::PrecisionArg,
         /// Write the measurements as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -72,10 +75,16 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             samples,
             iterations,
             engine,
+            precision,
             json,
             compare_torch,
             run,
         } => {
+            let mut engine = engine
+                .into_iter()
+                .map(|e| e.at(precision))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            engine.dedup();
             let preset = preset.unwrap_or_else(|| if compare_torch { "paper" } else { "tiny" }.into());
             if !run.is_empty() {
                 let setups = run

@@ -182,6 +182,7 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
             iterations: r.iterations,
             elites: r.elites,
             engine: a.engine,
+            precision: Default::default(),
             out: None,
         };
         let report = eval::evaluate_run(&args)?;

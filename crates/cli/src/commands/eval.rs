@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 use fastlewm_data::Dataset;
 use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
 
-use crate::engine::{EngineKind, load_run_for, model_names};
+use crate::engine::{EngineKind, PrecisionArg, load_run_for, model_names};
 use crate::progress::bar;
 
 #[derive(clap::Args, Clone)]
@@ -38,6 +38,9 @@ pub struct Args {
     /// Inference path: the fused CPU engine, or burn's forward.
     #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
     pub engine: EngineKind,
+    /// Dynamics arithmetic: fp32, or bf16 on AMX (the fused engine only).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::Fp32)]
+    pub precision: PrecisionArg,
     /// Where to write the JSON report.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -46,7 +49,7 @@ pub struct Args {
 /// Evaluates a run with the protocol; shared by `eval` and `demo`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;
-    let loaded = load_run_for(&a.run, a.engine, &ds)?;
+    let loaded = load_run_for(&a.run, a.engine.at(a.precision)?, &ds)?;
     let (run, mut model) = (loaded.run, loaded.model);
     let planner = Planner {
         cem: CemConfig {

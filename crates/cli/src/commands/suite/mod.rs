@@ -281,6 +281,7 @@ fn eval_stage<'a>(
             iterations: r.iterations,
             elites: r.elites,
             engine: a.engine,
+            precision: Default::default(),
             out: None,
         };
         let report = eval::evaluate_run(&args)?;
