@@ -149,29 +149,40 @@ fn run_setup(dir: &std::path::Path, samples: usize, iterations: usize) -> anyhow
     let rd = fastlewm_train::RunDir::new(dir);
     let run = rd.read_config()?;
     let model = WorldModel::load(&run.model, &rd.weights(), &fastlewm_train::cpu_device())?;
-    let s = run.model.encoder.image_size;
-    let mut env = make_env(&run.env).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    env.reset(1);
-    let frame = env.render(s, s).data;
-    env.reset(2);
-    let goal_frame = env.render(s, s).data;
+    let (frame, goal_frame) =
+        two_frames(&run.env, run.model.encoder.image_size).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     Ok(PlanSetup {
-        planner: Planner {
-            cem: CemConfig {
-                samples,
-                iterations,
-                elites: 30.min(samples),
-                ..Default::default()
-            },
-            beta: 0.0,
-            frameskip: run.model.frameskip,
-            stats: run.action_stats.clone(),
-        },
+        planner: cem_planner(samples, iterations, run.model.frameskip, run.action_stats.clone()),
         config: run.model,
         model,
         frame,
         goal_frame,
     })
+}
+
+/// The benchmark's planner: the paper's CEM shape at `samples` x `iterations`, no
+/// self-consistency.
+fn cem_planner(samples: usize, iterations: usize, frameskip: usize, stats: ActionStats) -> Planner {
+    Planner {
+        cem: CemConfig {
+            samples,
+            iterations,
+            elites: 30.min(samples),
+            ..Default::default()
+        },
+        beta: 0.0,
+        frameskip,
+        stats,
+    }
+}
+
+/// A start and a goal frame of `env` (reset seeds 1 and 2) at `size` px.
+fn two_frames(env: &str, size: usize) -> anyhow::Result<(Vec<u8>, Vec<u8>)> {
+    let mut env = make_env(env)?;
+    env.reset(1);
+    let frame = env.render(size, size).data;
+    env.reset(2);
+    Ok((frame, env.render(size, size).data))
 }
 
 /// `kind` at `preset` (A = 2) with random weights everywhere (AdaLN-zero layers too, so every
@@ -183,25 +194,16 @@ fn plan_setup(preset: &str, kind: ModelKind, samples: usize, iterations: usize) 
     let device = fastlewm_train::cpu_device();
     device.seed(0);
     let model = fastlewm_engine::randomise(WorldModel::new(&config, &device)?, 0.05);
-    let planner = Planner {
-        cem: CemConfig {
-            samples,
-            iterations,
-            elites: 30.min(samples),
-            ..Default::default()
-        },
-        beta: 0.0,
-        frameskip: 5,
-        stats: ActionStats {
+    let planner = cem_planner(
+        samples,
+        iterations,
+        5,
+        ActionStats {
             mean: vec![0.0; a],
             std: vec![1.0; a],
         },
-    };
-    let mut env = make_env("two-room")?;
-    env.reset(1);
-    let frame = env.render(s, s).data;
-    env.reset(2);
-    let goal_frame = env.render(s, s).data;
+    );
+    let (frame, goal_frame) = two_frames("two-room", s)?;
     Ok(PlanSetup {
         config,
         model,
