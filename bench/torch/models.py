@@ -4,8 +4,11 @@ Sizes come from the Rust `ModelConfig` JSON, so the shapes and parameter counts 
 ones by construction; `parameter_counts` names the parts the way `fastlewm model-info` does,
 and the Rust side compares the two.
 
-Everything here is inference-only: dropout is absent (eval mode) and BatchNorm uses running
-statistics. LeWM's rollout re-runs the whole (truncated) context at every step, as LeWM's own
+In eval mode (planning) dropout is off and BatchNorm uses running statistics; in train mode
+(`train_bench.py`) dropout acts where the Rust model has it: on the attention weights, on the
+attention output and inside the MLP (after GELU and after the second linear) of the LeWM
+predictor, the prefix encoder and the parallel predictor (the ViT has none), and BatchNorm
+normalises over the batch. LeWM's rollout re-runs the whole (truncated) context at every step, as LeWM's own
 planning code does; Fast-LeWM predicts all H latents in one pass.
 """
 
@@ -44,43 +47,46 @@ def sinusoidal_positions(n, dim):
 class Attention(nn.Module):
     """Multi-head self-attention through PyTorch's fused scaled_dot_product_attention."""
 
-    def __init__(self, width, heads, head_dim, qkv_bias, causal):
+    def __init__(self, width, heads, head_dim, qkv_bias, causal, dropout=0.0):
         super().__init__()
-        self.heads, self.head_dim, self.causal = heads, head_dim, causal
+        self.heads, self.head_dim, self.causal, self.dropout = heads, head_dim, causal, dropout
         self.qkv = nn.Linear(width, 3 * heads * head_dim, bias=qkv_bias)
         self.out = nn.Linear(heads * head_dim, width)
 
     def forward(self, x):
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
+        p = self.dropout if self.training else 0.0
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=self.causal)
         return self.out(y.transpose(1, 2).reshape(b, t, self.heads * self.head_dim))
 
 
 class Mlp(nn.Module):
-    """Linear -> exact GELU -> Linear."""
+    """Linear -> exact GELU -> dropout -> Linear -> dropout."""
 
-    def __init__(self, width, hidden):
+    def __init__(self, width, hidden, dropout=0.0):
         super().__init__()
         self.fc1 = nn.Linear(width, hidden)
         self.fc2 = nn.Linear(hidden, width)
+        self.drop = nn.Dropout(dropout)
 
     def forward(self, x):
-        return self.fc2(F.gelu(self.fc1(x)))
+        return self.drop(self.fc2(self.drop(F.gelu(self.fc1(x)))))
 
 
 class Block(nn.Module):
     """Pre-norm transformer block (the ViT and the Fast-LeWM prefix encoder)."""
 
-    def __init__(self, width, heads, mlp_dim, eps, causal):
+    def __init__(self, width, heads, mlp_dim, eps, causal, dropout=0.0):
         super().__init__()
         self.norm1 = nn.LayerNorm(width, eps=eps)
-        self.attn = Attention(width, heads, width // heads, qkv_bias=True, causal=causal)
+        self.attn = Attention(width, heads, width // heads, qkv_bias=True, causal=causal, dropout=dropout)
         self.norm2 = nn.LayerNorm(width, eps=eps)
-        self.mlp = Mlp(width, mlp_dim)
+        self.mlp = Mlp(width, mlp_dim, dropout)
+        self.drop = nn.Dropout(dropout)
 
     def forward(self, x):
-        x = x + self.attn(self.norm1(x))
+        x = x + self.drop(self.attn(self.norm1(x)))
         return x + self.mlp(self.norm2(x))
 
 
@@ -141,17 +147,18 @@ class ActionEmbedder(nn.Module):
 class ConditionalBlock(nn.Module):
     """DiT block: shift/scale/gate for attention and MLP from SiLU -> Linear(D, 6D) of the action."""
 
-    def __init__(self, d, lw):
+    def __init__(self, d, lw, dropout=0.0):
         super().__init__()
         self.adaln = nn.Linear(d, 6 * d)
         self.attn_norm = nn.LayerNorm(d)
-        self.attn = Attention(d, lw["heads"], lw["head_dim"], qkv_bias=False, causal=True)
+        self.attn = Attention(d, lw["heads"], lw["head_dim"], qkv_bias=False, causal=True, dropout=dropout)
         self.mlp_norm = nn.LayerNorm(d)
-        self.mlp = Mlp(d, lw["mlp_dim"])
+        self.mlp = Mlp(d, lw["mlp_dim"], dropout)
+        self.drop = nn.Dropout(dropout)
 
     def forward(self, x, cond):
         shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.adaln(F.silu(cond)).chunk(6, -1)
-        x = x + gate_a * self.attn(self.attn_norm(modulate(plain_norm(x), shift_a, scale_a)))
+        x = x + gate_a * self.drop(self.attn(self.attn_norm(modulate(plain_norm(x), shift_a, scale_a))))
         return x + gate_m * self.mlp(self.mlp_norm(modulate(plain_norm(x), shift_m, scale_m)))
 
 
@@ -160,7 +167,7 @@ class LewmPredictor(nn.Module):
         super().__init__()
         d = c["latent_dim"]
         self.pos_embed = nn.Parameter(torch.zeros(1, c["history"], d))
-        self.blocks = nn.ModuleList(ConditionalBlock(d, c["lewm"]) for _ in range(c["lewm"]["depth"]))
+        self.blocks = nn.ModuleList(ConditionalBlock(d, c["lewm"], c["dropout"]) for _ in range(c["lewm"]["depth"]))
         self.norm = nn.LayerNorm(d)
 
     def forward(self, latents, actions):
@@ -217,7 +224,8 @@ class PrefixEncoder(nn.Module):
         super().__init__()
         d, f = c["latent_dim"], c["fast"]
         self.blocks = nn.ModuleList(
-            Block(d, f["prefix_heads"], f["prefix_mlp_dim"], 1e-5, causal=True) for _ in range(f["prefix_depth"])
+            Block(d, f["prefix_heads"], f["prefix_mlp_dim"], 1e-5, causal=True, dropout=c["dropout"])
+            for _ in range(f["prefix_depth"])
         )
         self.norm = nn.LayerNorm(d)
 
@@ -230,11 +238,11 @@ class PrefixEncoder(nn.Module):
 class ModulatedBlock(nn.Module):
     """z += gate * MLP(modulate(LN(z), shift, scale)), modulation from SiLU -> Linear -> SiLU -> Linear."""
 
-    def __init__(self, d, f):
+    def __init__(self, d, f, dropout=0.0):
         super().__init__()
         self.mod_fc1 = nn.Linear(d, f["modulation_hidden"])
         self.mod_fc2 = nn.Linear(f["modulation_hidden"], 3 * d)
-        self.mlp = Mlp(d, f["predictor_mlp_dim"])
+        self.mlp = Mlp(d, f["predictor_mlp_dim"], dropout)
 
     def forward(self, z, prefixes):
         shift, scale, gate = self.mod_fc2(F.silu(self.mod_fc1(F.silu(prefixes)))).chunk(3, -1)
@@ -245,7 +253,7 @@ class ParallelPredictor(nn.Module):
     def __init__(self, c):
         super().__init__()
         d, f = c["latent_dim"], c["fast"]
-        self.blocks = nn.ModuleList(ModulatedBlock(d, f) for _ in range(f["predictor_depth"]))
+        self.blocks = nn.ModuleList(ModulatedBlock(d, f, c["dropout"]) for _ in range(f["predictor_depth"]))
 
     def forward(self, z, prefixes):
         z = z.unsqueeze(1).expand_as(prefixes)

@@ -9,7 +9,7 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 
 use fastlewm_data::{ActionStats, ClipBatch, ClipIndex, ClipSampler, Dataset, split_episodes};
-use fastlewm_model::{ModelConfig, WorldModel};
+use fastlewm_model::{ModelConfig, ModelError, WorldModel};
 
 use crate::TrainError;
 use crate::clip::clip_global_norm;
@@ -156,12 +156,57 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
     Ok((cfg, 0))
 }
 
-fn optimizer(t: &TrainConfig) -> ModuleOptimizer {
-    // PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8); clipping is global, done by hand.
+/// The optimizer of a run: PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8) with the run's
+/// weight decay; clipping is global, done by hand in [`train_step`].
+pub fn optimizer(t: &TrainConfig) -> ModuleOptimizer {
     AdamWConfig::new()
         .with_weight_decay(t.weight_decay as f32)
         .with_epsilon(1e-8)
         .init()
+}
+
+/// What one optimizer step computed, before the update.
+#[derive(Debug, Clone, Copy)]
+pub struct StepLoss {
+    pub total: f32,
+    pub prediction: f32,
+    pub sigreg: f32,
+    pub grad_norm: f64,
+}
+
+/// How one optimizer step ended.
+pub enum StepResult {
+    Updated(WorldModel, StepLoss),
+    /// The loss was not finite; nothing was updated (the model is dropped: the run stops).
+    NonFinite(f32),
+}
+
+/// One optimizer step on a batch: the loss (fresh SIGReg projections from the device RNG),
+/// backward, global grad-norm clipping to `grad_clip`, AdamW at `lr`. The trainer's step and
+/// the one `bench train` times.
+pub fn train_step(
+    model: WorldModel,
+    optim: &mut ModuleOptimizer,
+    frames: Tensor<5, Int>,
+    actions: Tensor<3>,
+    lr: f64,
+    grad_clip: f64,
+) -> Result<StepResult, ModelError> {
+    let loss = model.loss(frames, actions)?;
+    let total = loss.total.clone().into_scalar::<f32>();
+    if !total.is_finite() {
+        return Ok(StepResult::NonFinite(total));
+    }
+    let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
+    let grad_norm = clip_global_norm(&model, &mut grads, grad_clip);
+    let model = optim.step(lr, model, grads);
+    let out = StepLoss {
+        total,
+        prediction: loss.prediction.into_scalar::<f32>(),
+        sigreg: loss.sigreg.into_scalar::<f32>(),
+        grad_norm,
+    };
+    Ok(StepResult::Updated(model, out))
 }
 
 /// Writes weights, the resumable state and the step, replacing the previous checkpoint only
@@ -302,23 +347,24 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
         let batch = sampler.batch(ds, stats, step);
         let b = batch.batch;
         let (frames, actions) = batch_tensors(batch, &device);
-        let loss = model.loss(frames, actions)?;
-        let total = loss.total.clone().into_scalar::<f32>();
-        if !total.is_finite() {
-            return Err(TrainError::NonFinite {
-                step,
-                value: total,
-                checkpoint: if last_checkpoint > 0 {
-                    format!("{} at step {last_checkpoint}", run.weights().display())
-                } else {
-                    "none yet".into()
-                },
-            });
-        }
-        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
-        let grad_norm = clip_global_norm(&model, &mut grads, t.grad_clip);
         let lr = learning_rate(t.lr, step, t.total_steps);
-        model = optim.step(lr, model, grads);
+        let loss = match train_step(model, &mut optim, frames, actions, lr, t.grad_clip)? {
+            StepResult::Updated(m, loss) => {
+                model = m;
+                loss
+            }
+            StepResult::NonFinite(value) => {
+                return Err(TrainError::NonFinite {
+                    step,
+                    value,
+                    checkpoint: if last_checkpoint > 0 {
+                        format!("{} at step {last_checkpoint}", run.weights().display())
+                    } else {
+                        "none yet".into()
+                    },
+                });
+            }
+        };
         window.1 += b;
 
         let done = step + 1;
@@ -326,11 +372,11 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
             last = StepMetrics {
                 step: done,
                 epoch: step / per_epoch,
-                loss: total,
-                prediction: loss.prediction.into_scalar::<f32>(),
-                sigreg: loss.sigreg.into_scalar::<f32>(),
+                loss: loss.total,
+                prediction: loss.prediction,
+                sigreg: loss.sigreg,
                 lr,
-                grad_norm,
+                grad_norm: loss.grad_norm,
                 samples_per_s: window.1 as f64 / window.0.elapsed().as_secs_f64(),
             };
             window = (Instant::now(), 0);

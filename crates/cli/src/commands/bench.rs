@@ -1,5 +1,6 @@
 //! `fastlewm bench`: env throughput, CEM plan timing per engine, and the side-by-side plan
-//! benchmark against the PyTorch reference (`--compare-torch`).
+//! benchmark against the PyTorch reference (`--compare-torch`); training throughput lives in
+//! `bench_train`.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -13,7 +14,7 @@ use crate::commands::torch_ref::{self, Budget, TORCH_ENGINES};
 use crate::engine::{EngineKind, model_names, planning_model};
 
 /// fp32 peak of the project machine: 2 cores x 2 FMA units x 16 lanes x 2 x 2.6 GHz.
-const PEAK_GFLOPS: f64 = 332.8;
+pub(crate) const PEAK_GFLOPS: f64 = 332.8;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -59,6 +60,9 @@ pub enum Command {
         #[arg(long, conflicts_with_all = ["preset", "compare_torch"])]
         run: Vec<std::path::PathBuf>,
     },
+    /// Training throughput (clips/s) of the trainer's step for LeWM and Fast-LeWM at a preset
+    /// (default small), median over rounds; `--compare-torch` adds the PyTorch reference.
+    Train(crate::commands::bench_train::Args),
 }
 
 pub fn run(c: Command) -> anyhow::Result<()> {
@@ -69,6 +73,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             steps,
             repeats,
         } => bench_env(&env, &image_size, steps, repeats),
+        Command::Train(a) => crate::commands::bench_train::run(a),
         Command::Plan {
             preset,
             repeats,
@@ -333,13 +338,13 @@ struct Sample {
 
 /// Median and extremes of a set of timings.
 #[derive(Clone, Copy, Debug)]
-struct Spread {
-    median: f64,
-    min: f64,
-    max: f64,
+pub(crate) struct Spread {
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
 }
 
-fn spread(values: impl Iterator<Item = f64>) -> Spread {
+pub(crate) fn spread(values: impl Iterator<Item = f64>) -> Spread {
     let mut v: Vec<f64> = values.collect();
     v.sort_by(f64::total_cmp);
     Spread {
@@ -361,7 +366,7 @@ struct CompareModel {
     parameters: BTreeMap<String, usize>,
 }
 
-fn loadavg() -> String {
+pub(crate) fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_else(|_| "unknown".into())

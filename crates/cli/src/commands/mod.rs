@@ -1,4 +1,5 @@
 pub mod bench;
+pub mod bench_train;
 pub mod collect;
 pub mod dataset;
 pub mod decode;

@@ -1,7 +1,8 @@
-//! The PyTorch side of `bench plan --compare-torch`: a venv with torch under the project's
-//! ignored `.cache/`, and a long-lived `bench/torch/cem_bench.py --serve` process that plans on
-//! request. One process for the whole benchmark, so torch plans interleave with ours and
-//! torch.compile compiles once.
+//! The PyTorch side of `bench plan --compare-torch` and `bench train --compare-torch`: a venv
+//! with torch under the project's ignored `.cache/`, and a long-lived script process
+//! (`bench/torch/cem_bench.py --serve`, `bench/torch/train_bench.py`) that works on request. One
+//! process for the whole benchmark, so torch runs interleave with ours and torch.compile
+//! compiles once.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Write};
@@ -22,6 +23,10 @@ pub fn project_root() -> PathBuf {
 
 pub fn script_path() -> PathBuf {
     project_root().join("bench/torch/cem_bench.py")
+}
+
+pub fn train_script_path() -> PathBuf {
+    project_root().join("bench/torch/train_bench.py")
 }
 
 pub fn venv_dir() -> PathBuf {
@@ -122,11 +127,69 @@ enum Reply {
     Error { error: String },
 }
 
-/// The running script.
-pub struct TorchWorker {
+/// A running bench script: it prints one JSON line when ready, then answers each JSON request
+/// line with one JSON line. Closing its stdin (on drop) ends it.
+pub struct ScriptWorker {
     child: Child,
     stdin: Option<ChildStdin>,
     stdout: BufReader<ChildStdout>,
+    script: PathBuf,
+}
+
+impl ScriptWorker {
+    /// Starts `python script args..` and returns it with its ready line.
+    pub fn start(python: &Path, script: &Path, args: &[std::ffi::OsString]) -> anyhow::Result<(Self, String)> {
+        let mut child = Command::new(python)
+            .arg(script)
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("could not start {} {}", python.display(), script.display()))?;
+        let stdin = child.stdin.take();
+        let stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
+        let mut worker = Self {
+            child,
+            stdin,
+            stdout,
+            script: script.to_path_buf(),
+        };
+        let mut line = String::new();
+        if worker.stdout.read_line(&mut line)? == 0 {
+            let status = worker.child.wait()?;
+            bail!(
+                "{} exited ({status}) before it was ready; see its messages above",
+                script.display()
+            );
+        }
+        Ok((worker, line))
+    }
+
+    /// Sends one request and returns the reply line; `what` names the request in errors.
+    pub fn ask(&mut self, req: &serde_json::Value, what: &str) -> anyhow::Result<String> {
+        let stdin = self.stdin.as_mut().context("the torch script's stdin is closed")?;
+        writeln!(stdin, "{req}").context("the torch script stopped")?;
+        stdin.flush()?;
+        let mut line = String::new();
+        if self.stdout.read_line(&mut line)? == 0 {
+            bail!("{} stopped while {what}", self.script.display());
+        }
+        Ok(line)
+    }
+}
+
+impl Drop for ScriptWorker {
+    fn drop(&mut self) {
+        // Closing stdin ends the script's request loop.
+        drop(self.stdin.take());
+        let _ = self.child.wait();
+    }
+}
+
+/// The running plan script.
+pub struct TorchWorker {
+    worker: ScriptWorker,
     pub torch_version: String,
     pub threads: usize,
     pub models: Vec<TorchModel>,
@@ -140,52 +203,41 @@ pub struct Budget {
     pub elites: usize,
 }
 
+/// Writes `value` as JSON to a per-process temporary file named after `stem`.
+pub fn temp_json(stem: &str, value: &impl serde::Serialize) -> anyhow::Result<PathBuf> {
+    let path = std::env::temp_dir().join(format!("fastlewm-{stem}-{}.json", std::process::id()));
+    std::fs::write(&path, serde_json::to_string(value)?).with_context(|| format!("{}", path.display()))?;
+    Ok(path)
+}
+
 impl TorchWorker {
     /// Starts the script on `configs` (written as JSON to temporary files) and waits until it
     /// has built the models and reported their parameter counts and FLOPs.
     pub fn start(python: &Path, configs: &[ModelConfig], budget: Budget) -> anyhow::Result<Self> {
         let mut paths = Vec::new();
+        let mut args: Vec<std::ffi::OsString> = vec!["--serve".into()];
         for (i, c) in configs.iter().enumerate() {
-            let path = std::env::temp_dir().join(format!("fastlewm-torch-{}-{i}.json", std::process::id()));
-            std::fs::write(&path, serde_json::to_string(c)?).with_context(|| format!("{}", path.display()))?;
+            let path = temp_json(&format!("torch-{i}"), c)?;
+            args.extend(["--config".into(), path.clone().into()]);
             paths.push(path);
         }
-        let script = script_path();
-        let mut cmd = Command::new(python);
-        cmd.arg(&script).arg("--serve");
-        for p in &paths {
-            cmd.arg("--config").arg(p);
+        for (flag, v) in [
+            ("--samples", budget.samples),
+            ("--iterations", budget.iterations),
+            ("--elites", budget.elites),
+            ("--threads", 2),
+        ] {
+            args.extend([flag.into(), v.to_string().into()]);
         }
-        cmd.args(["--samples", &budget.samples.to_string()])
-            .args(["--iterations", &budget.iterations.to_string()])
-            .args(["--elites", &budget.elites.to_string()])
-            .args(["--threads", "2"])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        let mut child = cmd
-            .spawn()
-            .with_context(|| format!("could not start {} {}", python.display(), script.display()))?;
-        let stdin = child.stdin.take();
-        let mut stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
-        let mut line = String::new();
-        let read = stdout.read_line(&mut line);
+        let started = ScriptWorker::start(python, &script_path(), &args);
         for p in &paths {
             let _ = std::fs::remove_file(p);
         }
-        if read? == 0 {
-            let status = child.wait()?;
-            bail!(
-                "{} exited ({status}) before it was ready; see its messages above",
-                script.display()
-            );
-        }
+        let (worker, line) = started?;
         let ready: Ready =
             serde_json::from_str(&line).with_context(|| format!("bad ready line from the torch script: {line}"))?;
         Ok(Self {
-            child,
-            stdin,
-            stdout,
+            worker,
             torch_version: ready.torch,
             threads: ready.threads,
             models: ready.models,
@@ -200,27 +252,13 @@ impl TorchWorker {
     /// one-line reason (e.g. torch.compile failing); a dead script is an error of its own.
     pub fn plan(&mut self, model: &str, engine: &str, seed: u64) -> anyhow::Result<Result<TorchPlan, String>> {
         let req = serde_json::json!({ "model": model, "engine": engine, "seed": seed });
-        let stdin = self.stdin.as_mut().context("torch script's stdin is closed")?;
-        writeln!(stdin, "{req}").context("the torch script stopped")?;
-        stdin.flush()?;
-        let mut line = String::new();
-        if self.stdout.read_line(&mut line)? == 0 {
-            bail!("the torch script stopped while planning {model} on {engine}");
-        }
+        let line = self.worker.ask(&req, &format!("planning {model} on {engine}"))?;
         Ok(
             match serde_json::from_str(&line).with_context(|| format!("bad reply from the torch script: {line}"))? {
                 Reply::Plan(p) => Ok(p),
                 Reply::Error { error } => Err(error),
             },
         )
-    }
-}
-
-impl Drop for TorchWorker {
-    fn drop(&mut self) {
-        // Closing stdin ends the script's request loop.
-        drop(self.stdin.take());
-        let _ = self.child.wait();
     }
 }
 

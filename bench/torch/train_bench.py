@@ -1,0 +1,187 @@
+"""The training step of `fastlewm train`, in PyTorch (eager and torch.compile), for
+`fastlewm bench train --compare-torch`.
+
+One step = encode every frame of a clip batch (ViT + projector, BatchNorm on batch statistics),
+the prediction loss (LeWM: teacher-forced over the history window; Fast-LeWM: the dense prefix
+loss from the first latent; targets not detached), SIGReg on fresh unit projections, total =
+prediction + lambda * SIGReg, backward, global grad-norm clipping to 1.0 and AdamW (lr 5e-5,
+weight decay 1e-3, betas 0.9/0.999, eps 1e-8), in fp32 with torch.set_num_threads(threads).
+This is SPEC §2.5-2.6 as the Rust trainer implements it (crates/train/src/trainer.rs).
+
+Driven by the Rust command: started with one `--job` JSON per model ({"config": ModelConfig,
+"batch", "steps", "image_size", "block_dim", "frames": path of uint8 [B, T, S, S, 3],
+"actions": path of f32 [B, T, block_dim]}), so both sides train on the same clip batch. It
+prints one JSON line when ready (parameter counts, FLOPs of one step), then answers each
+request line {"model": ..., "engine": "torch-eager"|"torch-compile", "steps": n, "seed": s}
+with {"step_s": [...], "loss": [...]}, or {"error": "..."}.
+"""
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from models import LewmDynamics, WorldModel
+
+ENGINES = ("torch-eager", "torch-compile")
+KNOTS = 17
+T_MAX = 3.0
+
+
+def knots_and_weights():
+    """Knots linspace(0, 3, 17) and trapezoid weights times the Gaussian window exp(-t^2/2)."""
+    dt = T_MAX / (KNOTS - 1)
+    t = torch.tensor([dt * k for k in range(KNOTS)])
+    trapezoid = torch.full((KNOTS,), 2 * dt)
+    trapezoid[0] = trapezoid[-1] = dt
+    return t, trapezoid * torch.exp(-t * t / 2)
+
+
+class Objective(nn.Module):
+    """The training loss of a clip batch (what `WorldModel::loss_with_projections` computes)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+        c = model.config
+        self.lam, self.horizon, self.variant = c["sigreg_lambda"], c["horizon"], c["variant"]
+        t, w = knots_and_weights()
+        self.register_buffer("t", t, persistent=False)
+        self.register_buffer("w", w, persistent=False)
+
+    def sigreg(self, z, projections):
+        """z [T, B, D], projections [D, K] -> mean over T and K of B * sum_k w_k |ecf - phi|^2."""
+        batch = z.shape[1]
+        tx = (z @ projections).unsqueeze(-1) * self.t
+        err = (tx.cos().mean(1) - torch.exp(-self.t * self.t / 2)) ** 2 + tx.sin().mean(1) ** 2
+        return ((err * self.w).sum(-1) * batch).mean()
+
+    def forward(self, frames, actions, projections):
+        b, t = frames.shape[:2]
+        latents = self.model.encode(frames.flatten(0, 1)).view(b, t, -1)
+        dyn = self.model.dynamics
+        if isinstance(dyn, LewmDynamics):
+            n = t - 1
+            pred = dyn.predict_window(latents[:, :n], dyn.action_encoder(actions[:, :n]))
+            prediction = F.mse_loss(pred, latents[:, 1:])
+        else:
+            h = min(self.horizon, t - 1)
+            pred = dyn(latents[:, 0], actions[:, :h])
+            target = latents[:, 1 : h + 1]
+            if self.variant == "terminal-only":
+                pred, target = pred[:, -1], target[:, -1]
+            prediction = F.mse_loss(pred, target)
+        sigreg = self.sigreg(latents.transpose(0, 1), projections)
+        return prediction + self.lam * sigreg, prediction, sigreg
+
+
+class Trainer:
+    """One model, its optimizer, the clip batch, and the eager / compiled objective."""
+
+    def __init__(self, job, seed):
+        self.config = c = job["config"]
+        self.name = "lewm" if c["kind"] == "lewm" else "fast-lewm"
+        torch.manual_seed(seed)
+        self.model = WorldModel(c).train()
+        self.objective = Objective(self.model)
+        b, t, s, bd = job["batch"], job["steps"], job["image_size"], job["block_dim"]
+        frames = np.fromfile(job["frames"], dtype=np.uint8)
+        actions = np.fromfile(job["actions"], dtype=np.float32)
+        if frames.size != b * t * s * s * 3 or actions.size != b * t * bd:
+            raise ValueError(f"{job['frames']}: batch files do not hold [{b}, {t}, {s}, {s}, 3] + [{b}, {t}, {bd}]")
+        self.frames = torch.from_numpy(frames).view(b, t, s, s, 3)
+        self.actions = torch.from_numpy(actions).view(b, t, bd)
+        self.batch = b
+        # foreach=True: the multi-tensor AdamW, faster on CPU than the per-tensor default.
+        self.optim = torch.optim.AdamW(
+            self.model.parameters(), lr=5e-5, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-3, foreach=True
+        )
+        self.forwards = {"torch-eager": self.objective}
+        self.compile_note = None
+
+    def projections(self, generator):
+        a = torch.randn(self.config["latent_dim"], self.config["sigreg_projections"], generator=generator)
+        return a / a.norm(dim=0, keepdim=True)
+
+    def forward_for(self, engine):
+        if engine not in self.forwards:
+            self.forwards[engine] = torch.compile(self.objective)
+            self.compile_note = "torch.compile (inductor, default mode) of the loss; backward by AOTAutograd"
+        return self.forwards[engine]
+
+    def step(self, forward, projections):
+        self.optim.zero_grad(set_to_none=True)
+        total, _, _ = forward(self.frames, self.actions, projections)
+        loss = total.item()
+        if not math.isfinite(loss):
+            raise FloatingPointError(f"non-finite loss {loss}")
+        total.backward()
+        nn.utils.clip_grad_norm_(self.model.parameters(), 1.0, foreach=True)
+        self.optim.step()
+        return loss
+
+    def run(self, engine, steps, seed):
+        forward = self.forward_for(engine)
+        g = torch.Generator().manual_seed(seed)
+        times, losses = [], []
+        for _ in range(steps):
+            projections = self.projections(g)
+            t0 = time.perf_counter()
+            losses.append(self.step(forward, projections))
+            times.append(time.perf_counter() - t0)
+        return {"step_s": times, "loss": losses, "note": self.compile_note if engine == "torch-compile" else None}
+
+    def flops_per_step(self):
+        """Matmul/conv/attention FLOPs of one forward + backward, counted by torch (no update)."""
+        counter = FlopCounterMode(display=False)
+        with counter:
+            total, _, _ = self.objective(self.frames, self.actions, self.projections(torch.Generator().manual_seed(0)))
+            total.backward()
+        self.optim.zero_grad(set_to_none=True)
+        return counter.get_total_flops()
+
+    def describe(self):
+        counts = self.model.parameter_counts()
+        return {
+            "model": self.name,
+            "parameters": counts,
+            "total": sum(counts.values()),
+            "flop_per_step": self.flops_per_step(),
+        }
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--job", action="append", required=True, help="a job JSON file (see above; repeatable)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    trainers = {}
+    for path in args.job:
+        with open(path) as f:
+            t = Trainer(json.load(f), args.seed)
+        trainers[t.name] = t
+    ready = {"ready": True, "torch": torch.__version__, "threads": torch.get_num_threads()}
+    ready["models"] = [t.describe() for t in trainers.values()]
+    print(json.dumps(ready), flush=True)
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        req = json.loads(line)
+        try:
+            out = trainers[req["model"]].run(req["engine"], req["steps"], req["seed"])
+        except Exception as ex:
+            out = {"error": f"{type(ex).__name__}: {ex}".splitlines()[0]}
+        print(json.dumps(out), flush=True)
+
+
+if __name__ == "__main__":
+    main()
