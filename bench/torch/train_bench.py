@@ -44,6 +44,18 @@ def knots_and_weights():
     return t, trapezoid * torch.exp(-t * t / 2)
 
 
+KNOTS_T, KNOTS_W = knots_and_weights()
+
+
+def sigreg(z, projections):
+    """SIGReg (SPEC §2.5) of z [T, B, D] along unit projections [D, K]: the mean over T and K of
+    B * sum_k w_k ((mean_b cos(t_k x) - exp(-t_k^2 / 2))^2 + (mean_b sin(t_k x))^2)."""
+    t, w = KNOTS_T.to(z.dtype), KNOTS_W.to(z.dtype)
+    tx = (z @ projections).unsqueeze(-1) * t
+    err = (tx.cos().mean(1) - torch.exp(-t * t / 2)) ** 2 + tx.sin().mean(1) ** 2
+    return ((err * w).sum(-1) * z.shape[1]).mean()
+
+
 class Objective(nn.Module):
     """The training loss of a clip batch (what `WorldModel::loss_with_projections` computes)."""
 
@@ -52,16 +64,6 @@ class Objective(nn.Module):
         self.model = model
         c = model.config
         self.lam, self.horizon, self.variant = c["sigreg_lambda"], c["horizon"], c["variant"]
-        t, w = knots_and_weights()
-        self.register_buffer("t", t, persistent=False)
-        self.register_buffer("w", w, persistent=False)
-
-    def sigreg(self, z, projections):
-        """z [T, B, D], projections [D, K] -> mean over T and K of B * sum_k w_k |ecf - phi|^2."""
-        batch = z.shape[1]
-        tx = (z @ projections).unsqueeze(-1) * self.t
-        err = (tx.cos().mean(1) - torch.exp(-self.t * self.t / 2)) ** 2 + tx.sin().mean(1) ** 2
-        return ((err * self.w).sum(-1) * batch).mean()
 
     def forward(self, frames, actions, projections):
         b, t = frames.shape[:2]
@@ -78,8 +80,8 @@ class Objective(nn.Module):
             if self.variant == "terminal-only":
                 pred, target = pred[:, -1], target[:, -1]
             prediction = F.mse_loss(pred, target)
-        sigreg = self.sigreg(latents.transpose(0, 1), projections)
-        return prediction + self.lam * sigreg, prediction, sigreg
+        reg = sigreg(latents.transpose(0, 1), projections)
+        return prediction + self.lam * reg, prediction, reg
 
 
 class Trainer:
@@ -111,6 +113,8 @@ class Trainer:
         return a / a.norm(dim=0, keepdim=True)
 
     def forward_for(self, engine):
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine} (known: {', '.join(ENGINES)})")
         if engine not in self.forwards:
             self.forwards[engine] = torch.compile(self.objective)
             self.compile_note = "torch.compile (inductor, default mode) of the loss; backward by AOTAutograd"

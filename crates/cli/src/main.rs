@@ -1,5 +1,6 @@
 //! `fastlewm`: collect datasets, train and evaluate LeWM / Fast-LeWM world models.
 
+mod alloc;
 mod commands;
 mod engine;
 mod progress;
@@ -44,12 +45,13 @@ enum Command {
     ImportLewm(commands::interop::ImportLewmArgs),
     /// Write a LeWM run back in LeWM's checkpoint layout (state dict + config.json).
     ExportLewm(commands::interop::ExportLewmArgs),
-    /// Benchmarks (environment step + render throughput).
+    /// Benchmarks: env throughput, CEM plans per engine, training steps (`--compare-torch`: PyTorch).
     #[command(subcommand)]
     Bench(commands::bench::Command),
 }
 
 fn main() {
+    alloc::keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => commands::demo::run(a),

@@ -12,6 +12,6 @@ pub use clip::{clip_global_norm, global_norm};
 pub use error::TrainError;
 pub use run::{RunConfig, RunDir, TrainConfig};
 pub use trainer::{
-    Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors, cpu_device,
-    optimizer, train, train_step, validate,
+    Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,
+    cpu_device, optimizer, train, train_step, validate,
 };

@@ -176,7 +176,7 @@ pub struct StepLoss {
 
 /// How one optimizer step ended.
 pub enum StepResult {
-    Updated(WorldModel, StepLoss),
+    Updated(Box<WorldModel>, StepLoss),
     /// The loss was not finite; nothing was updated (the model is dropped: the run stops).
     NonFinite(f32),
 }
@@ -206,7 +206,7 @@ pub fn train_step(
         sigreg: loss.sigreg.into_scalar::<f32>(),
         grad_norm,
     };
-    Ok(StepResult::Updated(model, out))
+    Ok(StepResult::Updated(Box::new(model), out))
 }
 
 /// Writes weights, the resumable state and the step, replacing the previous checkpoint only
@@ -350,7 +350,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
         let lr = learning_rate(t.lr, step, t.total_steps);
         let loss = match train_step(model, &mut optim, frames, actions, lr, t.grad_clip)? {
             StepResult::Updated(m, loss) => {
-                model = m;
+                model = *m;
                 loss
             }
             StepResult::NonFinite(value) => {

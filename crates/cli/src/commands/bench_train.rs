@@ -119,22 +119,30 @@ fn write_bytes(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 }
 
 fn setup(
-    name: &str,
+    (kind, name): (ModelKind, &'static str),
     preset: &str,
     batch: usize,
     ds: &Dataset,
     dir: &Path,
     device: &Device,
 ) -> anyhow::Result<TrainModel> {
-    let (kind, name) = model_kind(name)?;
     let config = ModelConfig::preset(preset, kind, ds.action_dim())?;
     if config.encoder.image_size != ds.image_size() {
         anyhow::bail!("preset {preset} takes {} px frames", config.encoder.image_size);
     }
     let stats = ds.action_stats()?;
-    let index = fastlewm_data::ClipIndex::new(ds, &(0..ds.episodes()).collect::<Vec<_>>(), config.clip_frames(), config.block_steps());
+    let index = fastlewm_data::ClipIndex::new(
+        ds,
+        &(0..ds.episodes()).collect::<Vec<_>>(),
+        config.clip_frames(),
+        config.block_steps(),
+    );
     if index.len() < batch {
-        anyhow::bail!("{}: only {} clips for a batch of {batch}", ds.dir.display(), index.len());
+        anyhow::bail!(
+            "{}: only {} clips for a batch of {batch}",
+            ds.dir.display(),
+            index.len()
+        );
     }
     let clips = ClipSampler::new(index, batch, 0).batch(ds, &stats, 0);
     let frames_file = dir.join(format!("{name}-frames.u8"));
@@ -181,7 +189,7 @@ fn burn_steps(m: &mut TrainModel, steps: usize, seed: u64, device: &Device) -> R
             StepResult::Updated(model, loss) => {
                 out.step_s.push(t0.elapsed().as_secs_f64());
                 out.loss.push(loss.total as f64);
-                m.model = Some(model);
+                m.model = Some(*model);
             }
             StepResult::NonFinite(v) => return Err(format!("non-finite loss {v}")),
         }
@@ -194,8 +202,9 @@ struct TorchTrain {
     ready: Ready,
 }
 
-fn start_torch(models: &[TrainModel], batch: usize) -> anyhow::Result<TorchTrain> {
-    let python = torch_ref::ensure_venv()?;
+/// Starts the torch script on the same batch files and checks its parameter counts against
+/// ours, part by part.
+fn start_torch(python: &Path, models: &[TrainModel], batch: usize) -> anyhow::Result<TorchTrain> {
     let mut args: Vec<OsString> = vec!["--threads".into(), "2".into()];
     let mut jobs = Vec::new();
     for m in models {
@@ -208,7 +217,7 @@ fn start_torch(models: &[TrainModel], batch: usize) -> anyhow::Result<TorchTrain
         args.extend(["--job".into(), path.clone().into()]);
         jobs.push(path);
     }
-    let started = ScriptWorker::start(&python, &torch_ref::train_script_path(), &args);
+    let started = ScriptWorker::start(python, &torch_ref::train_script_path(), &args);
     for p in &jobs {
         let _ = std::fs::remove_file(p);
     }
@@ -250,7 +259,11 @@ impl TorchTrain {
     }
 
     fn flop_per_step(&self, model: &str) -> Option<f64> {
-        self.ready.models.iter().find(|t| t.model == model).map(|t| t.flop_per_step)
+        self.ready
+            .models
+            .iter()
+            .find(|t| t.model == model)
+            .map(|t| t.flop_per_step)
     }
 }
 
@@ -267,17 +280,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let steps = a.steps.max(1);
     let repeats = a.repeats.max(1);
     let image_size = ModelConfig::preset(&a.preset, ModelKind::Lewm, 2)?.encoder.image_size;
+    let kinds = a
+        .model
+        .iter()
+        .map(|n| model_kind(n))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let work = tempfile::Builder::new().prefix("fastlewm-bench-train").tempdir()?;
     eprintln!("collecting Two-Room clips at {image_size} px ...");
     let ds = collect_clips(&work.path().join("data"), image_size, batch)?;
     let device = cpu_device().autodiff();
-    let mut models = a
-        .model
-        .iter()
-        .map(|n| setup(n, &a.preset, batch, &ds, work.path(), &device))
+    let mut models = kinds
+        .into_iter()
+        .map(|k| setup(k, &a.preset, batch, &ds, work.path(), &device))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let mut torch = if a.compare_torch {
-        Some(start_torch(&models, batch)?)
+        Some(start_torch(&torch_ref::ensure_venv()?, &models, batch)?)
     } else {
         None
     };
@@ -298,7 +315,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "{}: {} parameters{}, clips of {} frames",
             m.name,
             m.parameters.values().sum::<usize>(),
-            if torch.is_some() { ", identical in torch part by part" } else { "" },
+            if torch.is_some() {
+                ", identical in torch part by part"
+            } else {
+                ""
+            },
             m.files.2
         );
     }
@@ -309,7 +330,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for round in 0..=repeats {
         eprintln!(
             "round {round} of {repeats}{}",
-            if round == 0 { " (warm-up; compiles torch.compile)" } else { "" }
+            if round == 0 {
+                " (warm-up; compiles torch.compile)"
+            } else {
+                ""
+            }
         );
         for (mi, m) in models.iter_mut().enumerate() {
             for (ei, &engine) in engines.iter().enumerate() {
@@ -433,5 +458,86 @@ fn print_table(outcomes: &[(Outcome, f64)], batch: usize) {
     }
     for (o, _) in outcomes.iter().filter(|(o, _)| o.note.is_some()) {
         println!("{} on {}: {}", o.model, o.engine, o.note.as_deref().unwrap_or_default());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+
+    /// The reference's SIGReg is SPEC's statistic as ours computes it, on the same latents and
+    /// projections (when a Python with torch is around; CI has none and skips).
+    #[test]
+    fn torch_sigreg_matches_ours() {
+        let Some(python) = torch_ref::available_python() else {
+            eprintln!("note: no Python with torch; skipped");
+            return;
+        };
+        let (t, b, d, k) = (3, 16, 6, 5);
+        let z: Vec<f32> = (0..t * b * d)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0) * 1.5)
+            .collect();
+        let mut a: Vec<f32> = (0..d * k).map(|i| ((i * 53 % 89) as f32 / 44.0) - 1.0).collect();
+        for j in 0..k {
+            let norm = (0..d).map(|r| a[r * k + j].powi(2)).sum::<f32>().sqrt();
+            (0..d).for_each(|r| a[r * k + j] /= norm);
+        }
+        let device = cpu_device();
+        let zt = Tensor::<3>::from_data(burn::tensor::TensorData::new(z.clone(), [t, b, d]), &device);
+        let at = Tensor::<2>::from_data(burn::tensor::TensorData::new(a.clone(), [d, k]), &device);
+        let ours = fastlewm_model::sigreg::sigreg(zt, at).into_scalar::<f32>() as f64;
+        let script = "import json, sys, torch\n\
+            sys.path.insert(0, sys.argv[1])\n\
+            from train_bench import sigreg\n\
+            d = json.load(sys.stdin)\n\
+            z = torch.tensor(d['z']).view(d['t'], d['b'], d['d'])\n\
+            a = torch.tensor(d['a']).view(d['d'], d['k'])\n\
+            print(float(sigreg(z, a)))\n";
+        let dir = torch_ref::project_root().join("bench/torch");
+        let mut child = Command::new(&python)
+            .args(["-c", script])
+            .arg(&dir)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let input = serde_json::json!({ "z": z, "a": a, "t": t, "b": b, "d": d, "k": k });
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(input.to_string().as_bytes())
+            .unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success());
+        let theirs: f64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+        assert!(ours > 0.1, "{ours}");
+        assert!((ours - theirs).abs() <= 1e-5 * ours, "ours {ours} vs torch {theirs}");
+    }
+
+    /// The script trains the tiny models on our batch files with our parameter counts.
+    #[test]
+    fn torch_reference_trains_on_our_batch() {
+        let Some(python) = torch_ref::available_python() else {
+            eprintln!("note: no Python with torch; skipped");
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        let ds = collect_clips(&tmp.path().join("data"), 64, 2).unwrap();
+        let device = cpu_device().autodiff();
+        let models: Vec<TrainModel> = ["lewm", "fast-lewm"]
+            .into_iter()
+            .map(|n| setup(model_kind(n).unwrap(), "tiny", 2, &ds, tmp.path(), &device).unwrap())
+            .collect();
+        let mut torch = start_torch(&python, &models, 2).unwrap();
+        for m in &models {
+            let s = torch.steps(m.name, "torch-eager", 2, 1).unwrap().unwrap();
+            assert_eq!(s.step_s.len(), 2);
+            assert!(s.loss.iter().all(|l| l.is_finite()) && s.loss[0] != s.loss[1], "{s:?}");
+            assert!(torch.flop_per_step(m.name).unwrap() > 0.0);
+        }
+        assert!(torch.steps("lewm", "torch-jit", 1, 1).unwrap().is_err());
     }
 }
