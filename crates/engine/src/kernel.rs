@@ -6,7 +6,10 @@
 //! of the call streams past it. Each step of the kernel is two panel loads and `MR` broadcasts
 //! straight from the rows of `x` (packing `x` as well measured slower: it is read only
 //! `N / NR` times). The bias initialises the accumulators of the first k-block; later blocks add onto
-//! `y`. Edge columns are masked, edge rows use a narrower tile of the same kernel.
+//! `y`. While one panel block computes, the next is prefetched into L2 a slice per row tile: the
+//! dynamics' weights come from L3 (a plan cycles through ~30 MiB of them), and without it the
+//! first tile of every block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s
+//! on one core). Edge columns are masked, edge rows use a narrower tile of the same kernel.
 
 use crate::packed::{NR, PackedMatrix};
 
@@ -91,6 +94,7 @@ mod avx512 {
     ) {
         let (k, n) = (w.k(), w.n());
         let yp = y.as_mut_ptr();
+        let tiles = rows.div_ceil(MR);
         for k0 in (0..k).step_by(KC) {
             let kc = KC.min(k - k0);
             for p in 0..w.panels() {
@@ -99,7 +103,25 @@ mod avx512 {
                 let mask = if cols == NR { u32::MAX } else { (1u32 << cols) - 1 };
                 let b = w.block(p, k0, kc).as_ptr();
                 let init = (k0 == 0).then(|| bias[c0..].as_ptr());
-                for t0 in (0..rows).step_by(MR) {
+                // The block the next pass needs: fetched into L2 a slice per row tile while
+                // this one computes (from L3 the first tile would otherwise wait on it).
+                let next = if p + 1 < w.panels() {
+                    Some(w.block(p + 1, k0, kc))
+                } else if k0 + KC < k {
+                    Some(w.block(0, k0 + KC, KC.min(k - k0 - KC)))
+                } else {
+                    None
+                };
+                let lines = next.map_or(0, |b| b.len() / 16);
+                let per_tile = lines.div_ceil(tiles);
+                for (ti, t0) in (0..rows).step_by(MR).enumerate() {
+                    if let Some(nb) = next {
+                        let first = (ti * per_tile).min(lines);
+                        for line in first..((ti + 1) * per_tile).min(lines) {
+                            // SAFETY: line * 16 < nb.len(); a prefetch never faults anyway.
+                            unsafe { _mm_prefetch::<_MM_HINT_T1>(nb.as_ptr().add(line * 16).cast()) };
+                        }
+                    }
                     let (a, lda) = (x[t0 * ldx + k0..].as_ptr(), ldx);
                     // SAFETY: rows t0..t0 + r of y exist (checked by the caller) and columns
                     // c0..c0 + cols < n <= ldy; the mask keeps every access inside them.
