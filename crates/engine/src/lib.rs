@@ -20,6 +20,7 @@ pub mod kernel;
 pub mod lewm;
 pub mod norm;
 pub mod packed;
+mod pages;
 pub mod random;
 pub mod scratch;
 pub mod timing;

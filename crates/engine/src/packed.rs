@@ -5,12 +5,14 @@
 //! columns `p*NR..(p+1)*NR`, each row `NR` contiguous floats (zero past column `n`). A k-block of
 //! a panel is then one contiguous, L1-sized run the kernel streams through.
 
+use crate::pages::PageBuf;
+
 /// Columns per panel: two AVX-512 registers.
 pub const NR: usize = 32;
 
 #[derive(Clone, Debug)]
 pub struct PackedMatrix {
-    data: Vec<f32>,
+    data: PageBuf,
     k: usize,
     n: usize,
 }
@@ -20,7 +22,7 @@ impl PackedMatrix {
     pub fn new(w: &[f32], k: usize, n: usize) -> Self {
         assert_eq!(w.len(), k * n, "packed matrix: {} values for [{k}, {n}]", w.len());
         let panels = n.div_ceil(NR);
-        let mut data = vec![0f32; panels * k * NR];
+        let mut data = PageBuf::zeroed(panels * k * NR);
         for (p, panel) in data.chunks_exact_mut((k * NR).max(1)).enumerate().take(panels) {
             let (c0, cols) = (p * NR, NR.min(n - p * NR));
             for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
