@@ -11,8 +11,10 @@ use crate::kernel::{MR, matmul_bias};
 use crate::gelu::gelu_slice;
 use crate::weights::Dense;
 
-/// Rows of the MLP's hidden layer kept live at once (160 x 2048 floats = 1.25 MiB, in L2).
-pub const ROW_TILE: usize = 160;
+/// Rows of the MLP's hidden layer kept live at once (192 x 2048 floats = 1.5 MiB, in the 2 MiB
+/// L2). A Fast-LeWM chunk of 38 candidates x 5 prefixes is one tile, so every weight matrix is
+/// streamed once per chunk (measured 3-4% faster than 160 on both dynamics, `predict_time`).
+pub const ROW_TILE: usize = 192;
 
 /// `y[r, ..] = x[r, ..] W + b` for `rows` rows; row `r` of `x` starts at `r * ldx`, of `y` at
 /// `r * ldy`. `par` splits the rows over threads in one contiguous share each (encoder); the
@@ -100,8 +102,8 @@ pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [
     }
 }
 
-/// `rows` split into near-equal tiles of at most ROW_TILE rows, as (start, rows): 190 rows are
-/// two tiles of 95, not 160 + 30 (a short tile reuses each weight panel for few rows).
+/// `rows` split into near-equal tiles of at most ROW_TILE rows, as (start, rows): 250 rows are
+/// two tiles of 125, not 192 + 58 (a short tile reuses each weight panel for few rows).
 pub fn row_tiles(rows: usize) -> impl Iterator<Item = (usize, usize)> {
     let tiles = rows.div_ceil(ROW_TILE).max(1);
     (0..tiles).map(move |t| {
@@ -115,5 +117,29 @@ pub fn all_threads() -> Parallelism {
     match rayon::current_num_threads() {
         0 | 1 => Parallelism::None,
         n => Parallelism::Rayon(n),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn row_tiles_cover_the_rows_in_near_equal_pieces() {
+        for rows in [0, 1, 95, ROW_TILE, ROW_TILE + 1, 250, 1500] {
+            let tiles: Vec<(usize, usize)> = row_tiles(rows).collect();
+            let mut next = 0;
+            for &(start, n) in &tiles {
+                assert_eq!(start, next, "{rows}: {tiles:?}");
+                assert!(n <= ROW_TILE);
+                next += n;
+            }
+            assert_eq!(next, rows);
+            let (lo, hi) = tiles
+                .iter()
+                .fold((usize::MAX, 0), |(lo, hi), t| (lo.min(t.1), hi.max(t.1)));
+            assert!(hi - lo <= 1, "{rows}: {tiles:?}");
+        }
+        assert_eq!(row_tiles(250).collect::<Vec<_>>(), [(0, 125), (125, 125)]);
     }
 }
