@@ -3,8 +3,9 @@
 One plan = encode the current frame, then `iterations` CEM iterations of `samples` candidates
 over H action blocks of 5*A values (candidate 0 = the current mean, the `elites` lowest costs
 set the next mean and unbiased std, cost = ||zhat_H - z_goal||^2), in fp32 under
-torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the `predict` calls,
-as in the Rust planner.
+torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the
+`predict_terminal` calls, as in the Rust planner: the cost reads the terminal latent only, so
+Fast-LeWM's parallel predictor runs on the last prefix (the Rust engine does the same).
 
 Two modes:
   standalone  python cem_bench.py --config lewm.json --config fast.json --repeats 3
@@ -45,7 +46,7 @@ class Bench:
         self.frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
         goal_frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
         self.block_dim = config["frameskip"] * config["action_dim"]
-        self.verbs = {"torch-eager": (self.model.encode, self.model.predict)}
+        self.verbs = {"torch-eager": (self.model.encode, self.model.predict_terminal)}
         self.compile_note = None
         with torch.inference_mode():
             self.goal = self.model.encode(goal_frame)
@@ -59,14 +60,14 @@ class Bench:
 
             inductor.freezing = True
             self.compile_note = "inductor, freezing"
-            enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict)
+            enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict_terminal)
             try:
                 self.plan(enc, pred, seed=0)  # compile now, outside any timing
             except Exception as e:  # a failed freeze: retry without it
                 torch._dynamo.reset()
                 inductor.freezing = False
                 self.compile_note = f"inductor (freezing failed: {type(e).__name__})"
-                enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict)
+                enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict_terminal)
                 self.plan(enc, pred, seed=0)
             self.verbs["torch-compile"] = (enc, pred)
         return self.verbs["torch-compile"]
@@ -99,12 +100,12 @@ class Bench:
 
     @torch.inference_mode()
     def flops_per_iteration(self):
-        """Matmul/attention FLOPs of one `predict` of all candidates, counted by PyTorch from the
-        shapes of the ops it runs."""
+        """Matmul/attention FLOPs of one terminal-latent prediction of all candidates (what a CEM
+        iteration runs), counted by PyTorch from the shapes of the ops it runs."""
         cands = torch.zeros(self.args.samples, self.config["horizon"], self.block_dim)
         z0 = torch.zeros(1, self.config["latent_dim"])
         with FlopCounterMode(display=False) as counter:
-            self.model.predict(z0, cands)
+            self.model.predict_terminal(z0, cands)
         return counter.get_total_flops()
 
     def describe(self):

@@ -272,8 +272,10 @@ class FastLewmDynamics(nn.Module):
         self.predictor = ParallelPredictor(c)
         self.register_buffer("positions", sinusoidal_positions(c["horizon"] + 1, d), persistent=False)
 
-    def forward(self, z, blocks):
-        """z [B, D] (rows may be one broadcast anchor), blocks [B, H, 5A] -> all H latents [B, H, D]."""
+    def forward(self, z, blocks, last_only=False):
+        """z [B, D] (rows may be one broadcast anchor), blocks [B, H, 5A] -> all H latents [B, H, D],
+        or with `last_only` the latent after all H blocks [B, 1, D]: predictor token k reads prefix
+        k alone, so the others need not be computed (the prefix encoder still runs on all)."""
         actions = self.action_encoder(blocks)
         b, h, d = actions.shape
         if self.state_token is None:
@@ -282,6 +284,8 @@ class FastLewmDynamics(nn.Module):
             state = self.state_token(z).unsqueeze(1)
             tokens = torch.cat([state, actions], 1) + self.positions[: h + 1]
             prefixes = self.prefix_encoder(tokens)[:, 1:]
+        if last_only:
+            prefixes = prefixes[:, -1:]
         return self.predictor(z, prefixes)
 
 
@@ -309,6 +313,15 @@ class WorldModel(nn.Module):
     def predict(self, z, blocks):
         """Anchor z [1, D] shared by all candidates, blocks [B, H, 5A] -> [B, H, D]."""
         return self.dynamics(z.expand(blocks.shape[0], -1), blocks)
+
+    def predict_terminal(self, z, blocks):
+        """What the planner's cost reads: the latent after all H blocks, [B, 1, D]. LeWM's
+        rollout needs every step on the way; Fast-LeWM runs its predictor on the last prefix only,
+        as the Rust engine does (`Engine::predict_outputs`)."""
+        z = z.expand(blocks.shape[0], -1)
+        if isinstance(self.dynamics, FastLewmDynamics):
+            return self.dynamics(z, blocks, last_only=True)
+        return self.dynamics(z, blocks)[:, -1:]
 
     def parameter_counts(self):
         """Trainable parameters per part, named as `fastlewm model-info` names them."""

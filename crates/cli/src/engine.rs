@@ -156,6 +156,27 @@ impl PlanningModel for BurnEngine {
     }
 
     fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
+        let (z, a) = self.inputs(z, blocks, batch, nblocks);
+        to_vec(self.model.predict(z, a).expect("planner shapes"))
+    }
+
+    fn predict_outputs(
+        &mut self,
+        z: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+        outputs: &[usize],
+    ) -> Vec<f32> {
+        let (z, a) = self.inputs(z, blocks, batch, nblocks);
+        to_vec(self.model.predict_outputs(z, a, outputs).expect("planner shapes"))
+    }
+}
+
+impl BurnEngine {
+    /// Anchors (one row broadcast to every candidate, or one per candidate) and action blocks
+    /// as tensors.
+    fn inputs(&self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> (Tensor<2>, Tensor<3>) {
         let d = self.latent_dim();
         let rows = z.len() / d;
         let z = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [rows, d]), &self.device);
@@ -168,6 +189,6 @@ impl PlanningModel for BurnEngine {
             TensorData::new(blocks.to_vec(), [batch, nblocks, self.block_dim()]),
             &self.device,
         );
-        to_vec(self.model.predict(z, a).expect("planner shapes"))
+        (z, a)
     }
 }

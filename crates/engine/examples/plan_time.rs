@@ -7,7 +7,7 @@
 
 use burn::prelude::*;
 use fastlewm_data::ActionStats;
-use fastlewm_engine::{Engine, dynamics_flops, randomise, time_plan};
+use fastlewm_engine::{Engine, plan_dynamics_flops, randomise, time_plan};
 use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_plan::{CemConfig, Planner};
 
@@ -47,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env.reset(2);
         let goal = engine.encode(&env.render(s, s).data, 1)?;
         let t = time_plan(&mut engine, &planner, &frame, &goal, repeats)?;
-        let flops = dynamics_flops(&config, cem.samples, cem.horizon);
+        let flops = plan_dynamics_flops(&config, cem.samples, cem.horizon);
         let gflops = flops.executed * cem.iterations as f64 / t.dynamics_s / 1e9;
         let name = match kind {
             ModelKind::Lewm => "lewm",

@@ -106,6 +106,22 @@ impl Engine {
     /// planner blocks `[batch, nblocks, frameskip * A]`; P = nblocks, or nblocks / 5 for
     /// Long-Action LeWM (its blocks are regrouped into blocks of 25 primitive actions).
     pub fn predict(&self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, EngineError> {
+        self.predict_outputs(z, blocks, batch, nblocks, None)
+    }
+
+    /// [`Self::predict`] restricted to the output indices `outputs` (ascending; None: all):
+    /// `[batch, outputs.len(), D]`. Fast-LeWM runs its prefix encoder on every block (the
+    /// causal attention needs them all) but its parallel predictor only on the wanted prefixes,
+    /// since predictor token k reads prefix k alone; a CEM cost that reads the terminal latent
+    /// needs one of the H predictor rows per candidate. LeWM's rollout needs every step anyway.
+    pub fn predict_outputs(
+        &self,
+        z: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+        outputs: Option<&[usize]>,
+    ) -> Result<Vec<f32>, EngineError> {
         let d = self.config.latent_dim;
         let pb = self.planner_block_dim();
         let mb = self.config.action_block_dim();
@@ -124,18 +140,35 @@ impl Engine {
             });
         }
         let m = nblocks * pb / mb;
-        let mut out = vec![0f32; batch * m * d];
+        let all: Vec<usize> = (0..m).collect();
+        let outputs = outputs.unwrap_or(&all);
+        if outputs.is_empty() || outputs.windows(2).any(|w| w[0] >= w[1]) || outputs[outputs.len() - 1] >= m {
+            return Err(EngineError::Shape {
+                what: "outputs",
+                expected: format!("ascending indices below {m}"),
+                got: format!("{outputs:?}"),
+            });
+        }
+        let w = outputs.len();
+        let mut out = vec![0f32; batch * w * d];
         if batch == 0 {
             return Ok(out);
         }
         let threads = rayon::current_num_threads().max(1);
-        let tasks = threads * batch.div_ceil(threads * TARGET_CHUNK);
+        // Fast-LeWM's predictor sees `w` rows per candidate; with few wanted outputs, larger
+        // chunks keep its weight passes over half a row tile of rows (the planner's terminal
+        // cost: 96 candidates, 2 chunks per thread; 1.81 -> 1.53 s per paper plan).
+        let target = match &self.dynamics {
+            DynamicsWeights::FastLewm(_) => (crate::gemm::ROW_TILE / 2 / w).max(TARGET_CHUNK),
+            DynamicsWeights::Lewm(_) => TARGET_CHUNK,
+        };
+        let tasks = threads * batch.div_ceil(threads * target);
         let chunk = batch.div_ceil(tasks);
         let shared = z.len() == d && batch > 1 || batch == 1;
         // Task i's candidates: their count, their anchor rows (one shared row when z is
         // broadcast) and their action blocks.
         let split = |i: usize, out_len: usize| {
-            let c = out_len / (m * d);
+            let c = out_len / (w * d);
             let zc = if shared {
                 &z[..d]
             } else {
@@ -144,21 +177,27 @@ impl Engine {
             (c, zc, &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb])
         };
         match &self.dynamics {
-            DynamicsWeights::Lewm(w) => {
-                out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
+            DynamicsWeights::Lewm(lewm) => {
+                out.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, o)| {
                     let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
-                    with_precision(self.precision, || w.predict_chunk(zc, bc, c, m, o, &mut s));
+                    if w == m {
+                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, o, &mut s));
+                    } else {
+                        let mut full = vec![0f32; c * m * d];
+                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, &mut full, &mut s));
+                        o.copy_from_slice(&fastlewm_plan::pick_outputs(&full, c, m, d, outputs));
+                    }
                     self.pool.put(s);
                 });
             }
-            DynamicsWeights::FastLewm(w) => {
-                let cache = if shared && w.state.is_some() {
+            DynamicsWeights::FastLewm(fast) => {
+                let cache = if shared && fast.state.is_some() {
                     let mut cache = self.state_cache.lock().unwrap_or_else(|e| e.into_inner());
                     if cache.z != z[..d] {
                         let mut s = self.pool.take();
-                        let mut kv = vec![0f32; w.state_kv_len()];
-                        with_precision(self.precision, || w.state_kv(&z[..d], 1, &mut s, &mut kv));
+                        let mut kv = vec![0f32; fast.state_kv_len()];
+                        with_precision(self.precision, || fast.state_kv(&z[..d], 1, &mut s, &mut kv));
                         self.pool.put(s);
                         cache.z = z[..d].to_vec();
                         cache.kv = kv;
@@ -167,18 +206,18 @@ impl Engine {
                 } else {
                     None
                 };
-                out.par_chunks_mut(chunk * m * d).enumerate().for_each(|(i, o)| {
+                out.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, o)| {
                     let (c, zc, bc) = split(i, o.len());
                     let mut s = self.pool.take();
                     with_precision(self.precision, || match &cache {
-                        Some(kv) => w.predict_chunk(zc, kv, bc, c, m, o, &mut s),
+                        Some(kv) => fast.predict_chunk(zc, kv, bc, c, m, outputs, o, &mut s),
                         None => {
                             let mut kv = std::mem::take(&mut s.kv);
-                            if w.state.is_some() {
-                                kv.resize(c * w.state_kv_len(), 0.0);
-                                w.state_kv(zc, c, &mut s, &mut kv[..c * w.state_kv_len()]);
+                            if fast.state.is_some() {
+                                kv.resize(c * fast.state_kv_len(), 0.0);
+                                fast.state_kv(zc, c, &mut s, &mut kv[..c * fast.state_kv_len()]);
                             }
-                            w.predict_chunk(zc, &kv, bc, c, m, o, &mut s);
+                            fast.predict_chunk(zc, &kv, bc, c, m, outputs, o, &mut s);
                             s.kv = kv;
                         }
                     });
@@ -222,5 +261,16 @@ impl PlanningModel for Engine {
 
     fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
         Engine::predict(self, z, blocks, batch, nblocks).expect("planner shapes")
+    }
+
+    fn predict_outputs(
+        &mut self,
+        z: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+        outputs: &[usize],
+    ) -> Vec<f32> {
+        Engine::predict_outputs(self, z, blocks, batch, nblocks, Some(outputs)).expect("planner shapes")
     }
 }

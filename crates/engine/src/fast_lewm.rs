@@ -174,7 +174,8 @@ impl FastLewmWeights {
 
     /// Predicted latents for `c` candidates: `z` holds one anchor per candidate (`[c, D]`) or one
     /// shared row (`[1, D]`); `state_kv` likewise (from [`Self::state_kv`]; empty without a state
-    /// token); `blocks` `[c, h, block_dim]`. Writes `out` `[c, h, D]`.
+    /// token); `blocks` `[c, h, block_dim]`. Writes `out` `[c, outputs.len(), D]`: the latents
+    /// after the prefixes `outputs` (ascending, below `h`; `0..h` for all of them).
     #[allow(clippy::too_many_arguments)]
     pub fn predict_chunk(
         &self,
@@ -183,6 +184,7 @@ impl FastLewmWeights {
         blocks: &[f32],
         c: usize,
         h: usize,
+        outputs: &[usize],
         out: &mut [f32],
         s: &mut Scratch,
     ) {
@@ -250,16 +252,29 @@ impl FastLewmWeights {
             gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Parallelism::None);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
-        // Prefixes, then SiLU: the only form the modulation heads read.
+        // The wanted prefixes only, packed to the front (ascending outputs: every row moves to an
+        // index at or below its own, after the rows before it), then normed and SiLU'd: the
+        // only form the modulation heads read.
+        let w = outputs.len();
+        if w < h {
+            for cand in 0..c {
+                for (j, &o) in outputs.iter().enumerate() {
+                    let (from, to) = ((cand * h + o) * d, (cand * w + j) * d);
+                    x.copy_within(from..from + d, to);
+                }
+            }
+        }
+        let rows = c * w;
+        let x = &x[..rows * d];
         let prefixes = grow(&mut s.b, rows * d);
         let pn = &self.prefix_norm;
         layer_norm_affine(x, d, &pn.gamma, &pn.beta, pn.eps, prefixes);
         silu_slice(prefixes);
 
-        // Parallel predictor: z_t broadcast to every prefix, residual modulated MLPs, in row
-        // tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
+        // Parallel predictor: z_t broadcast to every wanted prefix, residual modulated MLPs, in
+        // row tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
         for (r, zr) in out[..rows * d].chunks_exact_mut(d).enumerate() {
-            let cand = r / h;
+            let cand = r / w;
             zr.copy_from_slice(if shared { z } else { &z[cand * d..(cand + 1) * d] });
         }
         for b in &self.predictor {

@@ -5,7 +5,8 @@
 //!
 //! Two counts: `executed`, what this engine runs (modulation once per action, the growing
 //! window's keys/values reused, the shared state token once per plan, the last layer only for
-//! the last token), and `reference`, what the burn forward runs for the same result.
+//! the last token; for the planner's cost, Fast-LeWM's predictor on the last prefix only), and
+//! `reference`, what the burn forward runs for the same result.
 
 use fastlewm_model::{ModelConfig, ModelKind};
 
@@ -19,9 +20,21 @@ fn mm(m: usize, n: usize, k: usize) -> f64 {
     2.0 * (m * n * k) as f64
 }
 
-/// FLOPs per CEM iteration of `candidates` candidates over `nblocks` planner blocks, with the
-/// anchor z shared by all candidates (the planner's terminal cost).
+/// FLOPs of one `predict` of every output latent for `candidates` candidates over `nblocks`
+/// planner blocks, with the anchor z shared by all candidates.
 pub fn dynamics_flops(c: &ModelConfig, candidates: usize, nblocks: usize) -> DynamicsFlops {
+    counted(c, candidates, nblocks, None)
+}
+
+/// FLOPs per CEM iteration of the planner's terminal cost: as [`dynamics_flops`], but Fast-LeWM's
+/// parallel predictor runs on the last prefix only (`Engine::predict_outputs`, and burn's
+/// `WorldModel::predict_outputs`).
+pub fn plan_dynamics_flops(c: &ModelConfig, candidates: usize, nblocks: usize) -> DynamicsFlops {
+    counted(c, candidates, nblocks, Some(1))
+}
+
+/// `predictor_rows`: Fast-LeWM predictor rows the engine runs per candidate (None: all).
+fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: Option<usize>) -> DynamicsFlops {
     let d = c.latent_dim;
     let ae = &c.action_embedder;
     let bd = c.action_block_dim();
@@ -37,16 +50,19 @@ pub fn dynamics_flops(c: &ModelConfig, candidates: usize, nblocks: usize) -> Dyn
             let attn = |first_key: usize, tokens: usize| -> f64 {
                 (0..tokens).map(|j| 4.0 * ((j + 1 + first_key) * d) as f64).sum()
             };
-            let predictor = f.predictor_depth as f64
-                * (mm(m, f.modulation_hidden, d)
-                    + mm(m, 3 * d, f.modulation_hidden)
-                    + 2.0 * mm(m, f.predictor_mlp_dim, d));
+            let predictor = |rows: usize| {
+                f.predictor_depth as f64
+                    * (mm(rows, f.modulation_hidden, d)
+                        + mm(rows, 3 * d, f.modulation_hidden)
+                        + 2.0 * mm(rows, f.predictor_mlp_dim, d))
+            };
             let prefix_exec = f.prefix_depth as f64 * (layer(m) + attn(state, m));
             let prefix_ref = f.prefix_depth as f64 * (layer(m + state) + attn(0, m + state));
             let state_ref = state as f64 * (mm(1, f.state_hidden, d) + mm(1, d, f.state_hidden));
+            let rows = predictor_rows.unwrap_or(m).min(m);
             (
-                act_exec + prefix_exec + predictor,
-                act_ref + state_ref + prefix_ref + predictor,
+                act_exec + prefix_exec + predictor(rows),
+                act_ref + state_ref + prefix_ref + predictor(rows),
             )
         }
         ModelKind::Lewm => {
@@ -105,6 +121,11 @@ mod tests {
             g.executed < 0.8 * g.reference && g.executed > 0.5 * g.reference,
             "{g:?}"
         );
+        // The planner's cost: one predictor row per candidate instead of five.
+        let p = plan_dynamics_flops(&c, 1, 5);
+        assert_eq!(p.executed, predictor / 5.0 + action + 3.0 * (prefix_layer + attn));
+        assert_eq!(p.reference, f.reference - predictor * 4.0 / 5.0);
+        assert_eq!(plan_dynamics_flops(&l, 1, 5), g);
         let long = l.with_variant(Variant::LongAction).unwrap();
         let h = dynamics_flops(&long, 1, 5);
         assert!(h.executed < g.executed / 4.0);

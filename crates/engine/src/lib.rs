@@ -31,6 +31,6 @@ pub mod weights;
 pub use bf16::Precision;
 pub use engine::Engine;
 pub use error::EngineError;
-pub use flops::{DynamicsFlops, dynamics_flops};
+pub use flops::{DynamicsFlops, dynamics_flops, plan_dynamics_flops};
 pub use random::randomise;
 pub use timing::{PlanTimes, time_plan};

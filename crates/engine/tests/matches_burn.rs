@@ -164,9 +164,30 @@ fn check(kind: ModelKind, variant: Variant, seed: u64) {
                 diff <= TOL,
                 "{kind:?}/{variant:?} predict nblocks {nblocks} per-candidate z {per_candidate}: rel diff {diff:e} (scale {scale})"
             );
+            // The planner's subsets (terminal; self-consistency's re-anchor + terminal; the
+            // first): the same latents as the full prediction.
+            let outs = want.len() / (batch * d);
+            let mut subsets = vec![vec![outs - 1], vec![0]];
+            if outs > 2 {
+                subsets.push(vec![1, outs - 1]);
+            }
+            for wanted in subsets {
+                let part = engine
+                    .predict_outputs(&z, &blocks, batch, nblocks, Some(&wanted))
+                    .unwrap();
+                let (diff, _) = rel_diff(&part, &fastlewm_plan::pick_outputs(&want, batch, outs, d, &wanted));
+                assert!(
+                    diff <= TOL,
+                    "{kind:?}/{variant:?} outputs {wanted:?}: rel diff {diff:e}"
+                );
+                let (same, _) = rel_diff(&part, &fastlewm_plan::pick_outputs(&fused, batch, outs, d, &wanted));
+                assert!(
+                    same <= 1e-6,
+                    "{kind:?}/{variant:?} outputs {wanted:?} vs all outputs: {same:e}"
+                );
+            }
             // The comparison must be able to fail: outputs really depend on the candidate's
             // actions, by well over the tolerance.
-            let outs = want.len() / (batch * d);
             let first = &want[..outs * d];
             let second = &want[outs * d..2 * outs * d];
             let spread = first.iter().zip(second).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
@@ -230,6 +251,12 @@ fn bad_shapes_are_errors() {
     assert!(engine.encode(&[0u8; 10], 1).is_err());
     assert!(engine.predict(&[0.0; 47], &[0.0; 50], 1, 5).is_err());
     assert!(engine.predict(&[0.0; 48], &[0.0; 49], 1, 5).is_err());
+    for bad in [&[][..], &[2, 1], &[5], &[1, 1]] {
+        assert!(
+            engine.predict_outputs(&[0.0; 48], &[0.0; 50], 1, 5, Some(bad)).is_err(),
+            "{bad:?}"
+        );
+    }
 }
 
 #[test]

@@ -132,6 +132,45 @@ impl WorldModel {
         })
     }
 
+    /// [`Self::predict`] at the output indices `outputs` only (ascending): `[B, outputs.len(), D]`.
+    /// Fast-LeWM runs its parallel predictor on those prefixes alone (predictor token k reads
+    /// prefix k only); LeWM rolls out every step and keeps the wanted ones.
+    pub fn predict_outputs(
+        &self,
+        z_t: Tensor<2>,
+        action_blocks: Tensor<3>,
+        outputs: &[usize],
+    ) -> Result<Tensor<3>, ModelError> {
+        let device = z_t.device();
+        let picks = |n: usize| -> Result<Tensor<1, Int>, ModelError> {
+            if outputs.is_empty() || outputs.windows(2).any(|w| w[0] >= w[1]) || outputs[outputs.len() - 1] >= n {
+                return Err(shape_error("outputs", format!("ascending indices below {n}"), outputs));
+            }
+            let idx: Vec<i64> = outputs.iter().map(|&o| o as i64).collect();
+            Ok(Tensor::<1, Int>::from_data(
+                burn::tensor::TensorData::new(idx, [outputs.len()]),
+                &device,
+            ))
+        };
+        match &self.dynamics {
+            Dynamics::FastLewm(m) if self.config.variant != Variant::LongAction => {
+                let [b, d] = z_t.dims();
+                if d != self.config.latent_dim || action_blocks.dims()[0] != b {
+                    return self.predict(z_t, action_blocks);
+                }
+                let blocks = self.model_blocks(action_blocks)?;
+                let prefixes = m.prefixes(z_t.clone(), blocks);
+                let idx = picks(prefixes.dims()[1])?;
+                Ok(m.predictor.forward(z_t, prefixes.select(1, idx)))
+            }
+            _ => {
+                let all = self.predict(z_t, action_blocks)?;
+                let idx = picks(all.dims()[1])?;
+                Ok(all.select(1, idx))
+            }
+        }
+    }
+
     /// Training objective for a batch of clips, with fresh SIGReg projections from the
     /// device's RNG. `frames` [B, T, H, W, 3] uint8 at stride `block_steps`, `action_blocks`
     /// [B, T, block_dim] z-scored (the last block is unused).

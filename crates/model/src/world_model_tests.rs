@@ -203,6 +203,49 @@ fn predict_gives_every_prefix_latent_for_each_model() {
 }
 
 #[test]
+fn predict_outputs_are_the_chosen_rows_of_predict() {
+    let dev = Device::flex().autodiff();
+    for c in all_micro_configs() {
+        dev.seed(17);
+        let mut model = WorldModel::new(&c, &dev).unwrap();
+        // A large optimiser step opens the zero-initialised gates, so prefixes really differ.
+        let (frames, blocks) = clips(&c, 6, 5, &dev);
+        let grads = GradientsParams::from_grads(model.loss(frames, blocks).unwrap().total.backward(), &model);
+        model = AdamWConfig::new().init().step(0.05, model, grads);
+        let model = model.valid();
+        let inner = Device::flex();
+        let z = Tensor::<2>::random([4, c.latent_dim], Distribution::Normal(0.0, 1.0), &inner);
+        let plan = Tensor::random(
+            [4, c.horizon, c.frameskip * c.action_dim],
+            Distribution::Normal(0.0, 1.0),
+            &inner,
+        );
+        let all = model.predict(z.clone(), plan.clone()).unwrap();
+        let p = all.dims()[1];
+        let mut subsets = vec![vec![p - 1], vec![0]];
+        if p > 2 {
+            subsets.push(vec![1, p - 1]);
+            // The pick must matter: the first and last latents differ.
+            let gap = (all.clone().narrow(1, 0, 1) - all.clone().narrow(1, p - 1, 1))
+                .abs()
+                .max();
+            assert!(gap.into_scalar::<f32>() > 1e-3, "{:?}", c.variant);
+        }
+        for wanted in subsets {
+            let part = model.predict_outputs(z.clone(), plan.clone(), &wanted).unwrap();
+            assert_eq!(part.dims(), [4, wanted.len(), c.latent_dim]);
+            for (j, &o) in wanted.iter().enumerate() {
+                let diff = (part.clone().narrow(1, j, 1) - all.clone().narrow(1, o, 1)).abs().max();
+                assert!(diff.into_scalar::<f32>() < 1e-5, "{:?} {wanted:?}", c.variant);
+            }
+        }
+        for bad in [&[][..], &[1, 0], &[p]] {
+            assert!(model.predict_outputs(z.clone(), plan.clone(), bad).is_err(), "{bad:?}");
+        }
+    }
+}
+
+#[test]
 fn bad_frame_shapes_are_errors() {
     let dev = Device::flex();
     let c = micro(ModelKind::FastLewm, Variant::Full);

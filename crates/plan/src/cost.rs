@@ -38,32 +38,39 @@ pub fn plan_costs(
     let bd = model.block_dim();
     let per = model.blocks_per_output();
     let outs = nblocks / per;
+    if beta != 0.0 && (per != 1 || nblocks <= CONSISTENCY_SPLIT) {
+        return Err(PlanError::Unsupported(
+            "self-consistency needs a model with one latent per block and a horizon above 2 blocks".into(),
+        ));
+    }
+    // Only the latents the costs read: the terminal one, and with self-consistency the one
+    // after CONSISTENCY_SPLIT blocks that re-anchors the second prediction.
+    let wanted: Vec<usize> = if beta != 0.0 {
+        vec![CONSISTENCY_SPLIT - 1, outs - 1]
+    } else {
+        vec![outs - 1]
+    };
+    let w = wanted.len();
     let t0 = Instant::now();
-    let zhat = model.predict(z0, cands, batch, nblocks);
+    let zhat = model.predict_outputs(z0, cands, batch, nblocks, &wanted);
     timer.total += t0.elapsed();
     timer.calls += 1;
-    let terminal = |z: &[f32], b: usize, o: usize| z[(b * o + o - 1) * d..(b * o + o) * d].to_vec();
-    let mut costs: Vec<f32> = (0..batch).map(|b| sq_dist(&terminal(&zhat, b, outs), goal)).collect();
+    let row = |z: &[f32], b: usize, o: usize, n: usize| z[(b * n + o) * d..(b * n + o + 1) * d].to_vec();
+    let mut costs: Vec<f32> = (0..batch).map(|b| sq_dist(&row(&zhat, b, w - 1, w), goal)).collect();
     if beta != 0.0 {
-        if per != 1 || nblocks <= CONSISTENCY_SPLIT {
-            return Err(PlanError::Unsupported(
-                "self-consistency needs a model with one latent per block and a horizon above 2 blocks".into(),
-            ));
-        }
         let rest = nblocks - CONSISTENCY_SPLIT;
         let mut anchors = Vec::with_capacity(batch * d);
         let mut tail = Vec::with_capacity(batch * rest * bd);
         for b in 0..batch {
-            let k = CONSISTENCY_SPLIT - 1;
-            anchors.extend_from_slice(&zhat[(b * outs + k) * d..(b * outs + k + 1) * d]);
+            anchors.extend_from_slice(&row(&zhat, b, 0, w));
             tail.extend_from_slice(&cands[(b * nblocks + CONSISTENCY_SPLIT) * bd..(b + 1) * nblocks * bd]);
         }
         let t0 = Instant::now();
-        let ztilde = model.predict(&anchors, &tail, batch, rest);
+        let ztilde = model.predict_outputs(&anchors, &tail, batch, rest, &[rest - 1]);
         timer.total += t0.elapsed();
         timer.calls += 1;
         for (b, c) in costs.iter_mut().enumerate() {
-            *c += beta * sq_dist(&terminal(&zhat, b, outs), &terminal(&ztilde, b, rest));
+            *c += beta * sq_dist(&row(&zhat, b, w - 1, w), &row(&ztilde, b, 0, 1));
         }
     }
     Ok(costs)

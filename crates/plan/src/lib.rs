@@ -12,5 +12,5 @@ pub mod mpc;
 pub use cem::{CemConfig, CemResult};
 pub use error::PlanError;
 pub use eval::{EvalConfig, EvalReport, evaluate, markdown_table};
-pub use model::PlanningModel;
+pub use model::{PlanningModel, pick_outputs};
 pub use mpc::{PlanTiming, Planner};

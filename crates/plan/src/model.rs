@@ -26,4 +26,34 @@ pub trait PlanningModel {
     /// candidates) or `[batch, D]`; `blocks` is `[batch, nblocks, block_dim]`. Returns
     /// `[batch, nblocks / blocks_per_output, D]`.
     fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32>;
+    /// Only the latents at output indices `outputs` (ascending, each below
+    /// `nblocks / blocks_per_output`), as `[batch, outputs.len(), D]`: the planner's costs read
+    /// the terminal latent (and with self-consistency one more). Fast-LeWM's outputs are
+    /// independent given the prefixes, so an engine can skip the predictor for the others; the
+    /// default predicts everything and picks.
+    fn predict_outputs(
+        &mut self,
+        z: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+        outputs: &[usize],
+    ) -> Vec<f32> {
+        let d = self.latent_dim();
+        let p = nblocks / self.blocks_per_output();
+        let all = self.predict(z, blocks, batch, nblocks);
+        pick_outputs(&all, batch, p, d, outputs)
+    }
+}
+
+/// Rows `outputs` of every candidate's `[p, d]` latents in `all` (`[batch, p, d]`).
+pub fn pick_outputs(all: &[f32], batch: usize, p: usize, d: usize, outputs: &[usize]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(batch * outputs.len() * d);
+    for b in 0..batch {
+        for &o in outputs {
+            assert!(o < p, "output {o} of {p}");
+            out.extend_from_slice(&all[(b * p + o) * d..(b * p + o + 1) * d]);
+        }
+    }
+    out
 }

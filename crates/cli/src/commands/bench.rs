@@ -257,7 +257,7 @@ fn bench_setups(
             frame,
             goal_frame,
         } = setup;
-        let flops = fastlewm_engine::dynamics_flops(&config, samples, 5);
+        let flops = fastlewm_engine::plan_dynamics_flops(&config, samples, 5);
         for &engine in engines {
             let mut m = planning_model(model.clone(), engine)?;
             let goal = m.encode(&goal_frame, 1);
@@ -417,7 +417,7 @@ fn compare_plan(
         }
         models.push(CompareModel {
             name: model_names(&config).0,
-            flops: fastlewm_engine::dynamics_flops(&config, samples, config.horizon),
+            flops: fastlewm_engine::plan_dynamics_flops(&config, samples, config.horizon),
             config,
             planner,
             frame,
