@@ -31,6 +31,44 @@ pub fn attend_one<'a>(
     ctx: &mut [f32],
 ) {
     assert!((1..=MAX_KEYS).contains(&n), "attention over {n} keys");
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has the features the function was compiled for.
+        unsafe { attend_one_fma(q, heads, head_dim, n, kv, ctx) };
+        return;
+    }
+    attend_one_body(q, heads, head_dim, n, kv, ctx);
+}
+
+/// `exp` is written with `mul_add`: one instruction with FMA enabled, a libm call without it
+/// (measured: 30% of a paper-size encode went to software `fmaf` before this dispatch).
+#[cfg(target_arch = "x86_64")]
+fn has_fma() -> bool {
+    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+fn attend_one_fma<'a>(
+    q: &[f32],
+    heads: usize,
+    head_dim: usize,
+    n: usize,
+    kv: impl Fn(usize) -> (&'a [f32], &'a [f32]),
+    ctx: &mut [f32],
+) {
+    attend_one_body(q, heads, head_dim, n, kv, ctx);
+}
+
+#[inline(always)]
+fn attend_one_body<'a>(
+    q: &[f32],
+    heads: usize,
+    head_dim: usize,
+    n: usize,
+    kv: impl Fn(usize) -> (&'a [f32], &'a [f32]),
+    ctx: &mut [f32],
+) {
     let scale = 1.0 / (head_dim as f32).sqrt();
     ctx.fill(0.0);
     let mut w = [0f32; MAX_KEYS];
@@ -60,6 +98,23 @@ pub fn attend_one<'a>(
 /// Full (non-causal) attention of `t` tokens whose q, k, v sit side by side in `qkv` rows of
 /// width `3 * inner`; writes `ctx` rows of width `inner`. `scores` is scratch of `t * t`.
 pub fn attend_all(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has the features the function was compiled for.
+        unsafe { attend_all_fma(qkv, t, heads, head_dim, scores, ctx) };
+        return;
+    }
+    attend_all_body(qkv, t, heads, head_dim, scores, ctx);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+fn attend_all_fma(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
+    attend_all_body(qkv, t, heads, head_dim, scores, ctx);
+}
+
+#[inline(always)]
+fn attend_all_body(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
     let inner = heads * head_dim;
     let ld = 3 * inner;
     let scale = 1.0 / (head_dim as f32).sqrt();
@@ -69,12 +124,9 @@ pub fn attend_all(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: 
         product(t, t, head_dim, scores, t, &qkv[q..], ld, 1, &qkv[k..], 1, ld);
         for row in scores[..t * t].chunks_exact_mut(t) {
             let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s * scale));
-            let mut sum = 0.0;
-            for s in row.iter_mut() {
-                *s = crate::gelu::exp(*s * scale - max);
-                sum += *s;
-            }
-            let inv = 1.0 / sum;
+            // The exponentials in one pass (it vectorises), their sum in another.
+            row.iter_mut().for_each(|s| *s = crate::gelu::exp(*s * scale - max));
+            let inv = 1.0 / row.iter().sum::<f32>();
             row.iter_mut().for_each(|s| *s *= inv);
         }
         product(
