@@ -3,12 +3,15 @@
 //! process. On a machine shared with other work the second is the steadier figure (the CPU time
 //! only counts while our threads run); times the thread count it estimates the idle throughput.
 //!
-//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds] [f32,bf16]`
+//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds] [f32,bf16] [all|terminal]`
+//!
+//! `terminal` times what the planner's cost asks for (the last latent only; Fast-LeWM then runs
+//! its predictor on the last prefix alone), `all` (default) every latent.
 
 use std::time::Instant;
 
 use burn::prelude::*;
-use fastlewm_engine::{Engine, Precision, dynamics_flops, randomise};
+use fastlewm_engine::{Engine, Precision, dynamics_flops, plan_dynamics_flops, randomise};
 use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 
 /// User + system CPU seconds of this process so far (Linux; 0 elsewhere).
@@ -28,6 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let iterations: usize = args.get(1).map_or(Ok(30), |s| s.parse())?;
     let kinds = args.get(2).map_or("fast-lewm,lewm", String::as_str);
     let precisions = args.get(3).map_or("f32", String::as_str);
+    let terminal = args.get(4).is_some_and(|s| s == "terminal");
     let (candidates, horizon, a) = (300, 5, 2);
     let threads = rayon::current_num_threads();
     for kind in kinds.split(',') {
@@ -49,13 +53,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let blocks: Vec<f32> = (0..candidates * horizon * pb)
                 .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
                 .collect();
-            engine.predict(&z, &blocks, candidates, horizon)?;
+            let last = [horizon - 1];
+            let outputs = terminal.then_some(&last[..]);
+            engine.predict_outputs(&z, &blocks, candidates, horizon, outputs)?;
             let (t0, c0) = (Instant::now(), cpu_seconds());
             for _ in 0..iterations {
-                std::hint::black_box(engine.predict(&z, &blocks, candidates, horizon)?);
+                std::hint::black_box(engine.predict_outputs(&z, &blocks, candidates, horizon, outputs)?);
             }
             let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-            let flop = dynamics_flops(&config, candidates, horizon).executed * iterations as f64;
+            let flops = if terminal {
+                plan_dynamics_flops(&config, candidates, horizon)
+            } else {
+                dynamics_flops(&config, candidates, horizon)
+            };
+            let flop = flops.executed * iterations as f64;
             println!(
                 "{kind:?} {preset} {precision}: {iterations} iterations in {wall:.3} s wall ({:.1} GFLOP/s), {cpu:.2} CPU-s \
              ({:.1} GFLOP per CPU-s, x {threads} threads = {:.1})",
