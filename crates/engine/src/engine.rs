@@ -19,6 +19,11 @@ use crate::vit::VitWeights;
 /// Candidates per task: enough rows for efficient GEMMs, few enough that a chunk's
 /// activations stay in cache, and a multiple of tasks per thread for balance.
 const TARGET_CHUNK: usize = 48;
+/// Candidates per LeWM task: most rollout steps pass one new token per candidate through each
+/// weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of predictor
+/// weights come from L3 per FLOP; one chunk per thread measured 192 -> 205 GFLOP/s median over
+/// 38-candidate chunks (`predict_time paper 5 lewm`, 5 interleaved pairs).
+const LEWM_CHUNK: usize = 150;
 
 enum DynamicsWeights {
     Lewm(LewmWeights),
@@ -160,7 +165,7 @@ impl Engine {
         // cost: 96 candidates, 2 chunks per thread; 1.81 -> 1.53 s per paper plan).
         let target = match &self.dynamics {
             DynamicsWeights::FastLewm(_) => (crate::gemm::ROW_TILE / 2 / w).max(TARGET_CHUNK),
-            DynamicsWeights::Lewm(_) => TARGET_CHUNK,
+            DynamicsWeights::Lewm(_) => LEWM_CHUNK,
         };
         let tasks = threads * batch.div_ceil(threads * target);
         let chunk = batch.div_ceil(tasks);
