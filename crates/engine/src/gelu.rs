@@ -46,7 +46,14 @@ pub fn erf(x: f32) -> f32 {
     let s = s.mul_add(x2, -3.761_263_9e-1);
     let s = s.mul_add(x2, std::f32::consts::FRAC_2_SQRT_PI);
     let small = x * s;
-    // A&S 7.1.26.
+    if a < 0.5 { small } else { erf_abs_accurate(x) }
+}
+
+/// erf(x) by Abramowitz & Stegun 7.1.26 alone: absolute error <= 1.5e-7 everywhere, but not
+/// relative accuracy near 0 (where 1 - t P(t) e^{-x^2} cancels).
+#[inline(always)]
+fn erf_abs_accurate(x: f32) -> f32 {
+    let a = x.abs();
     let t = 1.0 / (1.0 + 0.327_591_1 * a);
     let poly = 1.061_405_4_f32;
     let poly = poly.mul_add(t, -1.453_152_1);
@@ -54,14 +61,16 @@ pub fn erf(x: f32) -> f32 {
     let poly = poly.mul_add(t, -0.284_496_74);
     let poly = poly.mul_add(t, 0.254_829_6);
     let large = (-poly * t).mul_add(exp(-a * a), 1.0);
-    let large = large.copysign(x);
-    if a < 0.5 { small } else { large }
+    large.copysign(x)
 }
 
-/// Exact GELU, `x/2 (1 + erf(x / sqrt 2))`, as burn's `gelu`.
+/// Exact GELU, `x/2 (1 + erf(x / sqrt 2))`, as burn's `gelu`. erf enters as `1 + erf`, so its
+/// absolute error is what counts and the series branch near 0 is not needed (GELU error stays
+/// below 2e-7 of max(1, |x|) without the series' arithmetic; plan-time A/B pairs showed no
+/// difference beyond this machine's noise).
 #[inline(always)]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + erf_abs_accurate(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// SiLU, `x sigmoid(x)`.
