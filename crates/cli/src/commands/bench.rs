@@ -366,6 +366,16 @@ struct CompareModel {
     parameters: BTreeMap<String, usize>,
 }
 
+/// The progress line of an interleaved side-by-side round (round 0 is the untimed warm-up).
+pub(crate) fn announce_round(round: usize, repeats: usize) {
+    let warm_up = if round == 0 {
+        " (warm-up; compiles torch.compile)"
+    } else {
+        ""
+    };
+    eprintln!("round {round} of {repeats}{warm_up}");
+}
+
 pub(crate) fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
@@ -431,18 +441,7 @@ fn compare_plan(
         let t = torch
             .model(m.name)
             .ok_or_else(|| anyhow::anyhow!("the torch script did not build {}", m.name))?;
-        let mut bad = torch_ref::count_mismatches(&m.parameters, &t.parameters);
-        let total: usize = m.parameters.values().sum();
-        if t.total != total {
-            bad.push(format!("total: {total} vs {}", t.total));
-        }
-        if !bad.is_empty() {
-            anyhow::bail!(
-                "the torch reference of {} has other parameter counts (ours vs torch): {}",
-                m.name,
-                bad.join(", ")
-            );
-        }
+        torch_ref::check_counts(m.name, &m.parameters, &t.parameters, t.total)?;
     }
     let load_start = loadavg();
     println!(
@@ -465,14 +464,7 @@ fn compare_plan(
     let mut errors: BTreeMap<(usize, usize), String> = BTreeMap::new();
     let mut notes: BTreeMap<(usize, usize), String> = BTreeMap::new();
     for round in 0..=repeats {
-        eprintln!(
-            "round {round} of {repeats}{}",
-            if round == 0 {
-                " (warm-up, compiles torch.compile)"
-            } else {
-                ""
-            }
-        );
+        announce_round(round, repeats);
         for (mi, m) in models.iter_mut().enumerate() {
             for (ci, &c) in contenders.iter().enumerate() {
                 if errors.contains_key(&(mi, ci)) {

@@ -16,7 +16,7 @@ use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_train::{StepResult, TrainConfig, batch_tensors, cpu_device, optimizer, train_step};
 use serde::Deserialize;
 
-use crate::commands::bench::{PEAK_GFLOPS, Spread, loadavg, spread};
+use crate::commands::bench::{PEAK_GFLOPS, Spread, announce_round, loadavg, spread};
 use crate::commands::torch_ref::{self, ScriptWorker, TORCH_ENGINES};
 
 #[derive(clap::Args)]
@@ -230,18 +230,7 @@ fn start_torch(python: &Path, models: &[TrainModel], batch: usize) -> anyhow::Re
             .iter()
             .find(|t| t.model == m.name)
             .ok_or_else(|| anyhow::anyhow!("the torch script did not build {}", m.name))?;
-        let mut bad = torch_ref::count_mismatches(&m.parameters, &t.parameters);
-        let total: usize = m.parameters.values().sum();
-        if t.total != total {
-            bad.push(format!("total: {total} vs {}", t.total));
-        }
-        if !bad.is_empty() {
-            anyhow::bail!(
-                "the torch reference of {} has other parameter counts (ours vs torch): {}",
-                m.name,
-                bad.join(", ")
-            );
-        }
+        torch_ref::check_counts(m.name, &m.parameters, &t.parameters, t.total)?;
     }
     Ok(TorchTrain { worker, ready })
 }
@@ -328,14 +317,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut errors: BTreeMap<(usize, usize), String> = BTreeMap::new();
     let mut notes: BTreeMap<(usize, usize), String> = BTreeMap::new();
     for round in 0..=repeats {
-        eprintln!(
-            "round {round} of {repeats}{}",
-            if round == 0 {
-                " (warm-up; compiles torch.compile)"
-            } else {
-                ""
-            }
-        );
+        announce_round(round, repeats);
         for (mi, m) in models.iter_mut().enumerate() {
             for (ei, &engine) in engines.iter().enumerate() {
                 if errors.contains_key(&(mi, ei)) {

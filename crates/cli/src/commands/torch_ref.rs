@@ -274,6 +274,28 @@ pub fn count_mismatches(rust: &BTreeMap<String, usize>, torch: &BTreeMap<String,
         .collect()
 }
 
+/// Fails, naming every differing part, unless the torch model has our parameter counts part by
+/// part and in total (so both sides time the same model).
+pub fn check_counts(
+    model: &str,
+    ours: &BTreeMap<String, usize>,
+    theirs: &BTreeMap<String, usize>,
+    their_total: usize,
+) -> anyhow::Result<()> {
+    let mut bad = count_mismatches(ours, theirs);
+    let total: usize = ours.values().sum();
+    if their_total != total {
+        bad.push(format!("total: {total} vs {their_total}"));
+    }
+    if !bad.is_empty() {
+        bail!(
+            "the torch reference of {model} has other parameter counts (ours vs torch): {}",
+            bad.join(", ")
+        );
+    }
+    Ok(())
+}
+
 fn fmt_count(n: Option<&usize>) -> String {
     n.map_or("absent".into(), |n| n.to_string())
 }
@@ -293,6 +315,12 @@ mod tests {
         assert_eq!(
             count_mismatches(&rust, &torch),
             vec!["extra: absent vs 1".to_string(), "predictor: 5 vs 6".to_string()]
+        );
+        assert!(check_counts("lewm", &rust, &rust, 15).is_ok());
+        let err = check_counts("lewm", &rust, &torch, 17).unwrap_err().to_string();
+        assert!(
+            err.contains("lewm") && err.contains("predictor: 5 vs 6") && err.contains("total: 15 vs 17"),
+            "{err}"
         );
     }
 
