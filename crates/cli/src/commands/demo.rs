@@ -6,10 +6,9 @@ use std::time::Instant;
 
 use fastlewm_data::{CollectConfig, Dataset, collect};
 use fastlewm_plan::{EvalReport, markdown_table};
-use fastlewm_train::{TrainConfig, TrainRequest, train};
 
 use crate::commands::eval::{self, write_json};
-use crate::commands::train::{BarObserver, model_config};
+use crate::commands::train::{model_config, short_run};
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -142,24 +141,8 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
             ),
         );
         let config = model_config(model, "full", "tiny", ds.action_dim())?;
-        let mut t = TrainConfig::paper_defaults(r.batch, r.train_steps, a.seed);
-        t.lr = r.lr;
-        t.log_every = 5;
-        t.checkpoint_every = r.train_steps;
-        t.val_every = r.train_steps;
         let run_dir = work.join(model);
-        let req = TrainRequest {
-            model: config,
-            train: t,
-            resume: false,
-            stop_after: None,
-        };
-        let mut obs = BarObserver {
-            pb: bar(r.train_steps, "steps"),
-            val: None,
-        };
-        let out = train(&run_dir, &ds, &req, &mut obs)?;
-        obs.pb.finish_and_clear();
+        let out = short_run(&run_dir, &ds, config, r.batch, r.train_steps, r.lr, a.seed)?;
         println!(
             "      loss {:.4} (prediction {:.4}), validation prediction {}",
             out.last.loss,

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use fastlewm_data::Dataset;
 use fastlewm_model::{ModelConfig, ModelKind, Variant};
-use fastlewm_train::{Observer, StepMetrics, TrainConfig, TrainRequest, ValMetrics, train};
+use fastlewm_train::{Observer, StepMetrics, TrainConfig, TrainOutcome, TrainRequest, ValMetrics, train};
 use indicatif::ProgressBar;
 
 use crate::progress::bar;
@@ -48,6 +48,37 @@ pub struct Args {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+}
+
+/// The short fresh runs of `demo` and `suite`: SPEC's optimizer settings at learning rate `lr`,
+/// a bar, one validation and one checkpoint at the end.
+pub fn short_run(
+    out: &std::path::Path,
+    ds: &Dataset,
+    model: ModelConfig,
+    batch: usize,
+    steps: u64,
+    lr: f64,
+    seed: u64,
+) -> anyhow::Result<TrainOutcome> {
+    let mut t = TrainConfig::paper_defaults(batch, steps, seed);
+    t.lr = lr;
+    t.log_every = 5;
+    t.checkpoint_every = steps;
+    t.val_every = steps;
+    let req = TrainRequest {
+        model,
+        train: t,
+        resume: false,
+        stop_after: None,
+    };
+    let mut obs = BarObserver {
+        pb: bar(steps, "steps"),
+        val: None,
+    };
+    let outcome = train(out, ds, &req, &mut obs)?;
+    obs.pb.finish_and_clear();
+    Ok(outcome)
 }
 
 /// Draws the training bar: loss, prediction loss, SIGReg, lr, samples/s.

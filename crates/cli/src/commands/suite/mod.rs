@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use fastlewm_data::{CollectConfig, Dataset, collect};
-use fastlewm_train::{RunDir, TrainConfig, TrainRequest, train};
+use fastlewm_train::RunDir;
 
 use crate::commands::eval::{self, write_json};
-use crate::commands::train::{BarObserver, model_config};
+use crate::commands::train::{model_config, short_run};
 use crate::engine::EngineKind;
 use crate::progress::bar;
 use stage::{Ledger, Stage};
@@ -210,23 +210,7 @@ fn train_stage<'a>(
     let work = Box::new(move || {
         let ds = Dataset::open(&data)?;
         let config = model_config(model, variant, &r.preset, ds.action_dim())?;
-        let mut t = TrainConfig::paper_defaults(r.batch, r.train_steps, a.seed);
-        t.lr = r.lr;
-        t.log_every = 5;
-        t.checkpoint_every = r.train_steps;
-        t.val_every = r.train_steps;
-        let req = TrainRequest {
-            model: config,
-            train: t,
-            resume: false,
-            stop_after: None,
-        };
-        let mut obs = BarObserver {
-            pb: bar(r.train_steps, "steps"),
-            val: None,
-        };
-        let o = train(&out, &ds, &req, &mut obs)?;
-        obs.pb.finish_and_clear();
+        let o = short_run(&out, &ds, config, r.batch, r.train_steps, r.lr, a.seed)?;
         println!(
             "      loss {:.4}, validation prediction {}",
             o.last.loss,
