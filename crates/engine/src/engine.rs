@@ -13,7 +13,7 @@ use crate::bf16::{Precision, with_precision};
 use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
 use crate::lewm::LewmWeights;
-use crate::scratch::ScratchPool;
+use crate::scratch::{ScratchPool, grow};
 use crate::vit::VitWeights;
 
 /// Candidates per task: enough rows for efficient GEMMs, few enough that a chunk's
@@ -189,9 +189,17 @@ impl Engine {
                     if w == m {
                         with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, o, &mut s));
                     } else {
-                        let mut full = vec![0f32; c * m * d];
-                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, &mut full, &mut s));
-                        o.copy_from_slice(&fastlewm_plan::pick_outputs(&full, c, m, d, outputs));
+                        // The rollout needs every step; keep the wanted ones.
+                        let mut full = std::mem::take(&mut s.full);
+                        let all = grow(&mut full, c * m * d);
+                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, all, &mut s));
+                        for cand in 0..c {
+                            for (j, &k) in outputs.iter().enumerate() {
+                                o[(cand * w + j) * d..(cand * w + j + 1) * d]
+                                    .copy_from_slice(&all[(cand * m + k) * d..(cand * m + k + 1) * d]);
+                            }
+                        }
+                        s.full = full;
                     }
                     self.pool.put(s);
                 });

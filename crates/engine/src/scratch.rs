@@ -16,6 +16,8 @@ pub struct Scratch {
     pub g: Vec<f32>,
     pub h: Vec<f32>,
     pub kv: Vec<f32>,
+    /// Every latent of a LeWM chunk when the caller wants only some of them.
+    pub full: Vec<f32>,
 }
 
 /// `buf[..len]`, grown (zero-filled) if shorter.
