@@ -153,21 +153,8 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
             "      evaluating {model}: {} episodes, CEM {} x {}",
             r.eval_episodes, r.samples, r.iterations
         );
-        let args = eval::Args {
-            run: run_dir,
-            data: data.clone(),
-            episodes: r.eval_episodes,
-            beta: 0.0,
-            seed: 42,
-            seeds: vec![],
-            budget: 50,
-            samples: r.samples,
-            iterations: r.iterations,
-            elites: r.elites,
-            engine: a.engine,
-            precision: Default::default(),
-            out: None,
-        };
+        let cem = (r.samples, r.iterations, r.elites);
+        let args = eval::Args::protocol(run_dir, data.clone(), r.eval_episodes, cem, a.engine);
         let report = eval::evaluate_run(&args)?;
         write_json(&work.join(format!("eval-{model}.json")), &report)?;
         println!(

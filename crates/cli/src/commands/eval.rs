@@ -46,6 +46,34 @@ pub struct Args {
     pub out: Option<PathBuf>,
 }
 
+impl Args {
+    /// LeWM's protocol (seed 42, budget 50, no self-consistency, fp32, no JSON) on `run` with a
+    /// CEM of `(samples, iterations, elites)`: the evaluations `demo` and `suite` run.
+    pub fn protocol(
+        run: PathBuf,
+        data: PathBuf,
+        episodes: usize,
+        (samples, iterations, elites): (usize, usize, usize),
+        engine: EngineKind,
+    ) -> Self {
+        Args {
+            run,
+            data,
+            episodes,
+            beta: 0.0,
+            seed: 42,
+            seeds: vec![],
+            budget: 50,
+            samples,
+            iterations,
+            elites,
+            engine,
+            precision: PrecisionArg::Fp32,
+            out: None,
+        }
+    }
+}
+
 /// Evaluates a run with the protocol; shared by `eval` and `demo`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;

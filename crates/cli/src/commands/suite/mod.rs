@@ -253,20 +253,12 @@ fn eval_stage<'a>(
         weight: cost * r.eval_episodes as f64 / 50.0 * (r.samples * r.iterations) as f64 / 9000.0,
     };
     let work = Box::new(move || {
+        let cem = (r.samples, r.iterations, r.elites);
         let args = eval::Args {
-            run,
-            data,
-            episodes: r.eval_episodes,
             beta,
             seed,
-            seeds: vec![],
             budget: r.budget,
-            samples: r.samples,
-            iterations: r.iterations,
-            elites: r.elites,
-            engine: a.engine,
-            precision: Default::default(),
-            out: None,
+            ..eval::Args::protocol(run, data, r.eval_episodes, cem, a.engine)
         };
         let report = eval::evaluate_run(&args)?;
         println!(
