@@ -1,7 +1,8 @@
 //! Element-wise activations without libm: a polynomial `exp`, an `erf` accurate to ~2e-7
-//! (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. All are branch-free so the
-//! slice versions vectorise (AVX-512 when the CPU has it, chosen at run time). They use
-//! `mul_add`, which is one instruction there; elsewhere it is libm's exact fma (slow, correct).
+//! (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. The slice versions run the
+//! same formulas in AVX-512 intrinsics when the CPU has it (chosen at run time), the scalar
+//! ones elsewhere. They use `mul_add`, one instruction with FMA; elsewhere libm's exact fma
+//! (slow, correct).
 
 /// e^x in f32: x = n ln2 + r with |r| <= ln2/2, e^r by its degree-7 Taylor polynomial
 /// (truncation < 6e-9 relative), 2^n put into the exponent bits.
@@ -79,35 +80,126 @@ pub fn silu(x: f32) -> f32 {
     x / (1.0 + exp(-x))
 }
 
-macro_rules! slice_op {
-    ($(#[$doc:meta])* $name:ident, $wide:ident, $f:expr) => {
-        $(#[$doc])*
-        pub fn $name(xs: &mut [f32]) {
-            #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU has the features the function was compiled for.
-                unsafe { $wide(xs) };
-                return;
-            }
-            xs.iter_mut().for_each(|v| *v = $f(*v));
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-        fn $wide(xs: &mut [f32]) {
-            xs.iter_mut().for_each(|v| *v = $f(*v));
-        }
-    };
+/// GELU in place over a slice.
+pub fn gelu_slice(xs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide::available() {
+        // SAFETY: the CPU has AVX-512F and DQ.
+        unsafe { wide::gelu(xs) };
+        return;
+    }
+    xs.iter_mut().for_each(|v| *v = gelu(*v));
 }
 
-slice_op!(
-    /// GELU in place over a slice.
-    gelu_slice, gelu_slice_avx512, gelu
-);
-slice_op!(
-    /// SiLU in place over a slice.
-    silu_slice, silu_slice_avx512, silu
-);
+/// SiLU in place over a slice.
+pub fn silu_slice(xs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide::available() {
+        // SAFETY: the CPU has AVX-512F and DQ.
+        unsafe { wide::silu(xs) };
+        return;
+    }
+    xs.iter_mut().for_each(|v| *v = silu(*v));
+}
+
+/// The slice versions written with AVX-512 intrinsics: the same formulas as the scalar ones,
+/// but the divisions become a reciprocal estimate refined by one Newton step (relative error
+/// ~1e-8; `vdivps` alone cost more than the rest of GELU) and `2^n` is `vscalefps`. The
+/// auto-vectorised scalar code ran ~60 instructions per 16 lanes, reloading its constants;
+/// this is ~25, and GELU was 5% of a plan.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use std::arch::x86_64::*;
+
+    pub fn available() -> bool {
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq")
+    }
+
+    /// 1 / d: `vrcp14ps` (relative error 2^-14) and one Newton step.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn recip(d: __m512) -> __m512 {
+        let t = _mm512_rcp14_ps(d);
+        _mm512_fmadd_ps(t, _mm512_fnmadd_ps(d, t, _mm512_set1_ps(1.0)), t)
+    }
+
+    /// e^x as [`super::exp`]: n = round(x log2 e), r = x - n ln 2 in two parts, the degree-7
+    /// polynomial, scaled by 2^n (which underflows to 0 where the scalar version clamps).
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn exp(x: __m512) -> __m512 {
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(
+            x,
+            _mm512_set1_ps(std::f32::consts::LOG2_E),
+        ));
+        let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693_145_75), x);
+        let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm512_set1_ps(1.0 / 5040.0);
+        for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        _mm512_scalef_ps(p, n)
+    }
+
+    /// GELU of 16 lanes, as [`super::gelu`].
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn gelu16(x: __m512) -> __m512 {
+        let sign = _mm512_set1_ps(-0.0);
+        let xs = _mm512_mul_ps(x, _mm512_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        let a = _mm512_andnot_ps(sign, xs);
+        let t = recip(_mm512_fmadd_ps(a, _mm512_set1_ps(0.327_591_1), _mm512_set1_ps(1.0)));
+        let mut poly = _mm512_set1_ps(1.061_405_4);
+        for c in [-1.453_152_1, 1.421_413_8, -0.284_496_74, 0.254_829_6] {
+            poly = _mm512_fmadd_ps(poly, t, _mm512_set1_ps(c));
+        }
+        let e = exp(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), a), a));
+        let large = _mm512_fnmadd_ps(_mm512_mul_ps(poly, t), e, _mm512_set1_ps(1.0));
+        let erf = _mm512_or_ps(large, _mm512_and_ps(sign, xs));
+        let half = _mm512_mul_ps(x, _mm512_set1_ps(0.5));
+        _mm512_fmadd_ps(half, erf, half)
+    }
+
+    /// SiLU of 16 lanes, as [`super::silu`].
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn silu16(x: __m512) -> __m512 {
+        let e = exp(_mm512_sub_ps(_mm512_setzero_ps(), x));
+        _mm512_mul_ps(x, recip(_mm512_add_ps(e, _mm512_set1_ps(1.0))))
+    }
+
+    /// `$f` over the slice, 16 lanes at a time, the tail masked.
+    macro_rules! map {
+        ($xs:expr, $f:ident) => {{
+            let mut chunks = $xs.chunks_exact_mut(16);
+            for c in &mut chunks {
+                // SAFETY: c holds 16 floats.
+                unsafe { _mm512_storeu_ps(c.as_mut_ptr(), $f(_mm512_loadu_ps(c.as_ptr()))) };
+            }
+            let rest = chunks.into_remainder();
+            let mask = ((1u32 << rest.len()) - 1) as u16;
+            // SAFETY: the mask covers the rest.len() < 16 floats that exist.
+            unsafe {
+                let v = _mm512_maskz_loadu_ps(mask, rest.as_ptr());
+                _mm512_mask_storeu_ps(rest.as_mut_ptr(), mask, $f(v));
+            }
+        }};
+    }
+
+    /// # Safety
+    /// AVX-512F and DQ present.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub unsafe fn gelu(xs: &mut [f32]) {
+        map!(xs, gelu16)
+    }
+
+    /// # Safety
+    /// AVX-512F and DQ present.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub unsafe fn silu(xs: &mut [f32]) {
+        map!(xs, silu16)
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -183,16 +275,25 @@ mod tests {
         }
     }
 
+    /// The vector slice versions (their own exp, reciprocal and scaling) to the same bounds as
+    /// the scalar functions, against f64, on a dense grid, huge inputs and a masked tail.
     #[test]
-    fn slice_versions_equal_the_scalar_ones() {
-        let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.013).collect();
+    fn slice_versions_are_as_accurate_as_the_scalar_ones() {
+        let mut xs: Vec<f32> = (-120_000..=120_000).map(|i| i as f32 * 1e-4).collect();
+        xs.extend([-100.0, -30.0, -9.0, 9.0, 30.0, 100.0, 1e-30, -1e-7]);
         let mut g = xs.clone();
         gelu_slice(&mut g);
         let mut s = xs.clone();
         silu_slice(&mut s);
+        let (mut worst_gelu, mut worst_silu) = (0f64, 0f64);
         for ((x, g), s) in xs.iter().zip(&g).zip(&s) {
-            assert!((gelu(*x) - g).abs() <= 1e-7 * x.abs().max(1.0));
-            assert!((silu(*x) - s).abs() <= 1e-7 * x.abs().max(1.0));
+            let xd = *x as f64;
+            let g64 = 0.5 * xd * (1.0 + erf64(xd / std::f64::consts::SQRT_2));
+            let s64 = xd / (1.0 + (-xd).exp());
+            worst_gelu = worst_gelu.max((*g as f64 - g64).abs() / xd.abs().max(1.0));
+            worst_silu = worst_silu.max((*s as f64 - s64).abs() / xd.abs().max(1.0));
         }
+        assert!(worst_gelu < 4e-7, "gelu_slice max error {worst_gelu:e}");
+        assert!(worst_silu < 1e-6, "silu_slice max error {worst_silu:e}");
     }
 }
