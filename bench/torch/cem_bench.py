@@ -50,6 +50,18 @@ class Bench:
         self.compile_note = None
         with torch.inference_mode():
             self.goal = self.model.encode(goal_frame)
+            self.check_terminal()
+
+    def check_terminal(self):
+        """The timed verb's shortcuts (Fast-LeWM: the last prefix layer and the predictor on the
+        last token alone) must give the full prediction's last latent."""
+        g = torch.Generator().manual_seed(1)
+        cands = torch.randn(4, self.config["horizon"], self.block_dim, generator=g)
+        full = self.model.predict(self.goal, cands)[:, -1:]
+        last = self.model.predict_terminal(self.goal, cands)
+        err, scale = (full - last).abs().max().item(), full.abs().max().item()
+        if err > 1e-4 * max(scale, 1.0):
+            raise RuntimeError(f"predict_terminal differs from predict by {err:.3g} (scale {scale:.3g})")
 
     def compiled(self):
         """torch.compile of both verbs (inductor, default mode). Freezing (weights folded as

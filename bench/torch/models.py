@@ -60,6 +60,15 @@ class Attention(nn.Module):
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=self.causal)
         return self.out(y.transpose(1, 2).reshape(b, t, self.heads * self.head_dim))
 
+    def forward_last(self, x):
+        """The output at the last position only [B, 1, width]: keys and values of every token, one
+        query (under the causal mask the last token sees them all)."""
+        b, t, _ = x.shape
+        q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        p = self.dropout if self.training else 0.0
+        y = F.scaled_dot_product_attention(q[:, :, -1:], k, v, dropout_p=p)
+        return self.out(y.transpose(1, 2).reshape(b, 1, self.heads * self.head_dim))
+
 
 class Mlp(nn.Module):
     """Linear -> exact GELU -> dropout -> Linear -> dropout."""
@@ -87,6 +96,11 @@ class Block(nn.Module):
 
     def forward(self, x):
         x = x + self.drop(self.attn(self.norm1(x)))
+        return x + self.mlp(self.norm2(x))
+
+    def forward_last(self, x):
+        """The block's output at the last position only (causal blocks)."""
+        x = x[:, -1:] + self.drop(self.attn.forward_last(self.norm1(x)))
         return x + self.mlp(self.norm2(x))
 
 
@@ -229,9 +243,14 @@ class PrefixEncoder(nn.Module):
         )
         self.norm = nn.LayerNorm(d)
 
-    def forward(self, tokens):
-        for block in self.blocks:
+    def forward(self, tokens, last_only=False):
+        """All positions [B, T, D], or with `last_only` the last [B, 1, D]: the last block then
+        runs past its keys/values on that token alone, as the Rust engine does."""
+        blocks = list(self.blocks)
+        for block in blocks[:-1] if last_only else blocks:
             tokens = block(tokens)
+        if last_only:
+            tokens = blocks[-1].forward_last(tokens)
         return self.norm(tokens)
 
 
@@ -275,17 +294,18 @@ class FastLewmDynamics(nn.Module):
     def forward(self, z, blocks, last_only=False):
         """z [B, D] (rows may be one broadcast anchor), blocks [B, H, 5A] -> all H latents [B, H, D],
         or with `last_only` the latent after all H blocks [B, 1, D]: predictor token k reads prefix
-        k alone, so the others need not be computed (the prefix encoder still runs on all)."""
+        k alone, so the others need not be computed, nor the last prefix layer past its keys and
+        values for any token but the last."""
         actions = self.action_encoder(blocks)
         b, h, d = actions.shape
         if self.state_token is None:
-            prefixes = self.prefix_encoder(actions + self.positions[1 : h + 1])
+            prefixes = self.prefix_encoder(actions + self.positions[1 : h + 1], last_only)
         else:
             state = self.state_token(z).unsqueeze(1)
             tokens = torch.cat([state, actions], 1) + self.positions[: h + 1]
-            prefixes = self.prefix_encoder(tokens)[:, 1:]
-        if last_only:
-            prefixes = prefixes[:, -1:]
+            prefixes = self.prefix_encoder(tokens, last_only)
+            if not last_only:
+                prefixes = prefixes[:, 1:]
         return self.predictor(z, prefixes)
 
 

@@ -13,12 +13,14 @@ use crate::bf16::{Precision, with_precision};
 use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
 use crate::lewm::LewmWeights;
+use crate::predictor;
 use crate::scratch::{ScratchPool, grow};
 use crate::vit::VitWeights;
 
-/// Candidates per task: enough rows for efficient GEMMs, few enough that a chunk's
-/// activations stay in cache, and a multiple of tasks per thread for balance.
-const TARGET_CHUNK: usize = 48;
+/// Candidates per Fast-LeWM prefix-encoder task: enough rows (x H) for efficient GEMMs, few
+/// enough that a chunk's activations stay in cache, and a multiple of tasks per thread for
+/// balance. (Its predictor runs on the whole call: `predictor`.)
+const PREFIX_CHUNK: usize = 48;
 /// Candidates per LeWM task: most rollout steps pass one new token per candidate through each
 /// weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of predictor
 /// weights come from L3 per FLOP; one chunk per thread measured 192 -> 205 GFLOP/s median over
@@ -44,6 +46,8 @@ pub struct Engine {
     dynamics: DynamicsWeights,
     pool: ScratchPool,
     state_cache: Mutex<StateCache>,
+    /// Fast-LeWM's prefix-encoder outputs for every wanted prefix of a call, kept for the next.
+    prefixes: Mutex<Vec<f32>>,
     /// Number format of the dynamics' products (the encoder always runs fp32).
     precision: Precision,
 }
@@ -62,6 +66,7 @@ impl Engine {
             dynamics,
             pool: ScratchPool::default(),
             state_cache: Mutex::new(StateCache::default()),
+            prefixes: Mutex::new(Vec::new()),
             precision: Precision::F32,
         })
     }
@@ -159,12 +164,22 @@ impl Engine {
         if batch == 0 {
             return Ok(out);
         }
+        // On a pool thread from the start: the serial steps between parallel ones then run
+        // there, instead of on a caller thread that sleeps through every parallel step and
+        // wakes to compete with the spinning workers.
+        rayon::scope(|_| self.dynamics_into(z, blocks, batch, m, outputs, &mut out));
+        Ok(out)
+    }
+
+    /// The dynamics of [`Self::predict_outputs`] after its checks: `m` model blocks per
+    /// candidate, `out` `[batch, outputs.len(), D]`.
+    fn dynamics_into(&self, z: &[f32], blocks: &[f32], batch: usize, m: usize, outputs: &[usize], out: &mut [f32]) {
+        let d = self.config.latent_dim;
+        let mb = self.config.action_block_dim();
+        let w = outputs.len();
         let threads = rayon::current_num_threads().max(1);
-        // Fast-LeWM's predictor sees `w` rows per candidate; with few wanted outputs, larger
-        // chunks keep its weight passes over half a row tile of rows (the planner's terminal
-        // cost: 96 candidates, 2 chunks per thread; 1.81 -> 1.53 s per paper plan).
         let target = match &self.dynamics {
-            DynamicsWeights::FastLewm(_) => (crate::gemm::ROW_TILE / 2 / w).max(TARGET_CHUNK),
+            DynamicsWeights::FastLewm(_) => PREFIX_CHUNK,
             DynamicsWeights::Lewm(_) => LEWM_CHUNK,
         };
         let tasks = threads * batch.div_ceil(threads * target);
@@ -219,26 +234,34 @@ impl Engine {
                 } else {
                     None
                 };
-                out.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, o)| {
-                    let (c, zc, bc) = split(i, o.len());
+                let mut prefixes = self.prefixes.lock().unwrap_or_else(|e| e.into_inner());
+                let prefixes = grow(&mut prefixes, batch * w * d);
+                prefixes.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, p)| {
+                    let (c, zc, bc) = split(i, p.len());
                     let mut s = self.pool.take();
                     with_precision(self.precision, || match &cache {
-                        Some(kv) => fast.predict_chunk(zc, kv, bc, c, m, outputs, o, &mut s),
+                        Some(kv) => fast.prefix_chunk(kv, true, bc, c, m, outputs, p, &mut s),
                         None => {
                             let mut kv = std::mem::take(&mut s.kv);
                             if fast.state.is_some() {
                                 kv.resize(c * fast.state_kv_len(), 0.0);
                                 fast.state_kv(zc, c, &mut s, &mut kv[..c * fast.state_kv_len()]);
                             }
-                            fast.predict_chunk(zc, &kv, bc, c, m, outputs, o, &mut s);
+                            fast.prefix_chunk(&kv, false, bc, c, m, outputs, p, &mut s);
                             s.kv = kv;
                         }
                     });
                     self.pool.put(s);
                 });
+                // The residual stream starts at each row's anchor.
+                for (r, zr) in out.chunks_exact_mut(d).enumerate() {
+                    let cand = r / w;
+                    zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
+                }
+                let rows = batch * w;
+                predictor::run(&fast.predictor, d, prefixes, out, rows, &self.pool, self.precision);
             }
         }
-        Ok(out)
     }
 }
 

@@ -1,5 +1,6 @@
-//! Fast-LeWM dynamics (SPEC §2.4) for a chunk of candidates: action tokens -> causal prefix
-//! encoder -> parallel modulated predictor, every step in row tiles that stay in cache.
+//! Fast-LeWM dynamics (SPEC §2.4): the weights, and the action tokens -> causal prefix encoder
+//! part for a chunk of candidates; the parallel modulated predictor over the whole call is
+//! `predictor`.
 //!
 //! The state token (position 0) only ever attends to itself, so its path through the prefix
 //! encoder is a per-row function of z_t; with one anchor for all candidates (CEM) it is run
@@ -13,14 +14,13 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear, row_tiles};
-use crate::norm::{layer_norm, layer_norm_affine, modulated_row};
+use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::norm::{layer_norm, layer_norm_affine};
 use crate::scratch::{Scratch, grow};
 use crate::transformer::PreNormBlock;
 use crate::weights::{Affine, Dense};
 
-/// Epsilon of the predictor's parameter-free LayerNorm and of the prefix encoder's LayerNorms.
-const ADALN_EPS: f32 = 1e-6;
+/// Epsilon of the prefix encoder's LayerNorms.
 const PREFIX_EPS: f64 = 1e-5;
 
 pub struct ModulatedBlockWeights {
@@ -172,25 +172,26 @@ impl FastLewmWeights {
         }
     }
 
-    /// Predicted latents for `c` candidates: `z` holds one anchor per candidate (`[c, D]`) or one
-    /// shared row (`[1, D]`); `state_kv` likewise (from [`Self::state_kv`]; empty without a state
-    /// token); `blocks` `[c, h, block_dim]`. Writes `out` `[c, outputs.len(), D]`: the latents
-    /// after the prefixes `outputs` (ascending, below `h`; `0..h` for all of them).
+    /// The prefix encoder for `c` candidates, up to the form the predictor's modulation heads
+    /// read: `state_kv` holds the state token's keys/values for one anchor per candidate or one
+    /// shared row (from [`Self::state_kv`]; empty without a state token); `blocks`
+    /// `[c, h, block_dim]`. Writes `prefixes` `[c, outputs.len(), D]`: the normed, SiLU'd
+    /// prefixes `outputs` (ascending, below `h`; `0..h` for all of them), which
+    /// [`crate::predictor::run`] turns into latents.
     #[allow(clippy::too_many_arguments)]
-    pub fn predict_chunk(
+    pub fn prefix_chunk(
         &self,
-        z: &[f32],
         state_kv: &[f32],
+        shared: bool,
         blocks: &[f32],
         c: usize,
         h: usize,
         outputs: &[usize],
-        out: &mut [f32],
+        prefixes: &mut [f32],
         s: &mut Scratch,
     ) {
         let d = self.d;
         let rows = c * h;
-        let shared = z.len() == d;
         let has_state = self.state.is_some();
         let offset = usize::from(has_state);
         assert!(h + offset <= MAX_KEYS, "horizon {h} too long");
@@ -205,10 +206,17 @@ impl FastLewmWeights {
             row.iter_mut().zip(self.pos(p)).for_each(|(v, q)| *v += q);
         }
 
-        // Causal prefix encoder over the action tokens, the state token's keys in front.
+        // Causal prefix encoder over the action tokens, the state token's keys in front. Its
+        // last layer feeds only the prefix norm, so past its keys/values it runs on the wanted
+        // prefixes alone (the planner's terminal cost: one token in five).
+        let w = outputs.len();
+        let all: Vec<usize> = (0..h).collect();
         let width = self.state_kv_len();
         let mut off = 0;
-        for b in &self.prefix {
+        let mut rows = c * h;
+        for (l, b) in self.prefix.iter().enumerate() {
+            let last = l + 1 == self.prefix.len();
+            let queries: &[usize] = if last { outputs } else { &all };
             let inner = b.inner();
             let normed = grow(&mut s.b, rows * d);
             layer_norm(x, d, b.eps, normed);
@@ -223,7 +231,7 @@ impl FastLewmWeights {
                     &[][..]
                 };
                 let toks = &qkv[cand * h * 3 * inner..(cand + 1) * h * 3 * inner];
-                for j in 0..h {
+                for (jj, &j) in queries.iter().enumerate() {
                     let key = |k: usize| -> (&[f32], &[f32]) {
                         if k < offset {
                             (&st[..inner], &st[inner..])
@@ -233,7 +241,7 @@ impl FastLewmWeights {
                         }
                     };
                     let q = &toks[j * 3 * inner..j * 3 * inner + inner];
-                    let r = cand * h + j;
+                    let r = cand * queries.len() + jj;
                     attend_one(
                         q,
                         b.heads,
@@ -245,6 +253,20 @@ impl FastLewmWeights {
                 }
             }
             off += 2 * inner;
+            if last && w < h {
+                // The wanted rows of the residual stream, packed to the front (ascending
+                // outputs: every row moves to an index at or below its own, after the rows
+                // before it).
+                for cand in 0..c {
+                    for (j, &o) in outputs.iter().enumerate() {
+                        let (from, to) = ((cand * h + o) * d, (cand * w + j) * d);
+                        x.copy_within(from..from + d, to);
+                    }
+                }
+                rows = c * w;
+            }
+            let x = &mut x[..rows * d];
+            let normed = &mut normed[..rows * d];
             let hbuf = grow(&mut s.f, rows * d);
             linear(ctx, rows, inner, &b.out, hbuf, d, Parallelism::None);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
@@ -252,61 +274,16 @@ impl FastLewmWeights {
             gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Parallelism::None);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
-        // The wanted prefixes only, packed to the front (ascending outputs: every row moves to an
-        // index at or below its own, after the rows before it), then normed and SiLU'd: the
-        // only form the modulation heads read.
-        let w = outputs.len();
-        if w < h {
-            for cand in 0..c {
-                for (j, &o) in outputs.iter().enumerate() {
-                    let (from, to) = ((cand * h + o) * d, (cand * w + j) * d);
-                    x.copy_within(from..from + d, to);
-                }
-            }
-        }
-        let rows = c * w;
-        let x = &x[..rows * d];
-        let prefixes = grow(&mut s.b, rows * d);
+        // Normed and SiLU'd: the only form the modulation heads read.
         let pn = &self.prefix_norm;
-        layer_norm_affine(x, d, &pn.gamma, &pn.beta, pn.eps, prefixes);
-        silu_slice(prefixes);
-
-        // Parallel predictor: z_t broadcast to every wanted prefix, residual modulated MLPs, in
-        // row tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
-        for (r, zr) in out[..rows * d].chunks_exact_mut(d).enumerate() {
-            let cand = r / w;
-            zr.copy_from_slice(if shared { z } else { &z[cand * d..(cand + 1) * d] });
-        }
-        for b in &self.predictor {
-            let mh = b.mod_fc1.d_out;
-            for (start, n) in row_tiles(rows) {
-                let m1 = grow(&mut s.c, n * mh);
-                linear(&prefixes[start * d..], n, d, &b.mod_fc1, m1, mh, Parallelism::None);
-                silu_slice(m1);
-                let m = grow(&mut s.d, n * 3 * d);
-                linear(m1, n, mh, &b.mod_fc2, m, 3 * d, Parallelism::None);
-                let zt = &mut out[start * d..(start + n) * d];
-                let u = grow(&mut s.g, n * d);
-                for i in 0..n {
-                    let mi = &m[i * 3 * d..(i + 1) * 3 * d];
-                    modulated_row(
-                        &zt[i * d..(i + 1) * d],
-                        &mi[..d],
-                        &mi[d..2 * d],
-                        ADALN_EPS,
-                        &mut u[i * d..(i + 1) * d],
-                    );
-                }
-                let y = grow(&mut s.f, n * d);
-                gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
-                for i in 0..n {
-                    let gate = &m[i * 3 * d + 2 * d..(i + 1) * 3 * d];
-                    let zi = &mut zt[i * d..(i + 1) * d];
-                    for ((z, g), y) in zi.iter_mut().zip(gate).zip(&y[i * d..(i + 1) * d]) {
-                        *z += g * y;
-                    }
-                }
-            }
-        }
+        layer_norm_affine(
+            &x[..rows * d],
+            d,
+            &pn.gamma,
+            &pn.beta,
+            pn.eps,
+            &mut prefixes[..rows * d],
+        );
+        silu_slice(&mut prefixes[..rows * d]);
     }
 }

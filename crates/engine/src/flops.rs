@@ -5,7 +5,8 @@
 //!
 //! Two counts: `executed`, what this engine runs (modulation once per action, the growing
 //! window's keys/values reused, the shared state token once per plan, the last layer only for
-//! the last token; for the planner's cost, Fast-LeWM's predictor on the last prefix only), and
+//! the last token; for the planner's cost, Fast-LeWM's last prefix layer past its keys/values
+//! and its predictor on the last prefix only), and
 //! `reference`, what the burn forward runs for the same result.
 
 use fastlewm_model::{ModelConfig, ModelKind};
@@ -56,10 +57,16 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
                         + mm(rows, 3 * d, f.modulation_hidden)
                         + 2.0 * mm(rows, f.predictor_mlp_dim, d))
             };
-            let prefix_exec = f.prefix_depth as f64 * (layer(m) + attn(state, m));
+            let rows = predictor_rows.unwrap_or(m).min(m);
+            // The last prefix layer: keys/values for every token, the rest for the wanted
+            // (last `rows`) prefixes only.
+            let last_layer = mm(m, 3 * d, d)
+                + mm(rows, d, d)
+                + 2.0 * mm(rows, f.prefix_mlp_dim, d)
+                + (m - rows..m).map(|j| 4.0 * ((j + 1 + state) * d) as f64).sum::<f64>();
+            let prefix_exec = f.prefix_depth.saturating_sub(1) as f64 * (layer(m) + attn(state, m)) + last_layer;
             let prefix_ref = f.prefix_depth as f64 * (layer(m + state) + attn(0, m + state));
             let state_ref = state as f64 * (mm(1, f.state_hidden, d) + mm(1, d, f.state_hidden));
-            let rows = predictor_rows.unwrap_or(m).min(m);
             (
                 act_exec + prefix_exec + predictor(rows),
                 act_ref + state_ref + prefix_ref + predictor(rows),
@@ -121,9 +128,15 @@ mod tests {
             g.executed < 0.8 * g.reference && g.executed > 0.5 * g.reference,
             "{g:?}"
         );
-        // The planner's cost: one predictor row per candidate instead of five.
+        // The planner's cost: one predictor row per candidate instead of five, and the last
+        // prefix layer's attention, projection and MLP for the last token only (it attends to
+        // the state token and all five actions).
         let p = plan_dynamics_flops(&c, 1, 5);
-        assert_eq!(p.executed, predictor / 5.0 + action + 3.0 * (prefix_layer + attn));
+        let last_layer = 2.0 * (5.0 * 192.0 * 576.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * 6.0;
+        assert_eq!(
+            p.executed,
+            predictor / 5.0 + action + 2.0 * (prefix_layer + attn) + last_layer
+        );
         assert_eq!(p.reference, f.reference - predictor * 4.0 / 5.0);
         assert_eq!(plan_dynamics_flops(&l, 1, 5), g);
         let long = l.with_variant(Variant::LongAction).unwrap();

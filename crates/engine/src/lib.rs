@@ -5,7 +5,7 @@
 //! Reading order: `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
 //! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
-//! `fast_lewm` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
+//! `fast_lewm` -> `predictor` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
 
 pub mod action;
 pub mod attention;
@@ -21,6 +21,7 @@ pub mod lewm;
 pub mod norm;
 pub mod packed;
 mod pages;
+pub mod predictor;
 pub mod random;
 pub mod scratch;
 pub mod timing;

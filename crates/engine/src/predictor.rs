@@ -1,0 +1,75 @@
+//! Fast-LeWM's parallel predictor (SPEC §2.4) over every wanted prefix of one predict call, the
+//! rows split into one contiguous share per thread.
+//!
+//! Why not inside each candidate chunk, with the prefix encoder: the predictor's ~33 MiB of
+//! weights are the largest stream a plan reads from L3, and under the planner's terminal cost a
+//! chunk holds one row per candidate (75 rows: `kernel_bench` 127-139 GFLOP/s per core, against
+//! ~145 at 150 rows and 147-155 at 300). One share per thread reads every weight matrix once per
+//! thread and call with the most rows a thread can have. (Splitting each MLP by hidden units
+//! over the threads instead, so the whole population shares one pass, measured no faster: its
+//! partial sums and modulations cross between the cores' caches, and it synchronises the
+//! threads at every block.)
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+use crate::bf16::{Precision, with_precision};
+use crate::fast_lewm::ModulatedBlockWeights;
+use crate::gelu::silu_slice;
+use crate::gemm::{gelu_mlp, linear, row_tiles};
+use crate::norm::modulated_row;
+use crate::scratch::{Scratch, ScratchPool, grow};
+
+/// Epsilon of the predictor's parameter-free LayerNorm.
+const ADALN_EPS: f32 = 1e-6;
+
+/// The predictor on `rows` rows: `prefixes` `[rows, D]` are the prefix encoder's outputs in the
+/// form the modulation heads read (normed, SiLU'd); `z` `[rows, D]` is the residual stream,
+/// each row's anchor latent on entry and its predicted latent on return.
+pub fn run(
+    blocks: &[ModulatedBlockWeights],
+    d: usize,
+    prefixes: &[f32],
+    z: &mut [f32],
+    rows: usize,
+    pool: &ScratchPool,
+    precision: Precision,
+) {
+    let share = rows.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    z[..rows * d]
+        .par_chunks_mut(share * d)
+        .zip(prefixes[..rows * d].par_chunks(share * d))
+        .for_each(|(zs, ps)| {
+            let mut s = pool.take();
+            with_precision(precision, || run_share(blocks, d, ps, zs, &mut s));
+            pool.put(s);
+        });
+}
+
+/// One thread's rows, block by block in row tiles (modulation head, LN + modulate, MLP, gated
+/// residual) that stay in cache.
+fn run_share(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut [f32], s: &mut Scratch) {
+    let rows = z.len() / d;
+    for b in blocks {
+        let mh = b.mod_fc1.d_out;
+        for (start, n) in row_tiles(rows) {
+            let m1 = grow(&mut s.c, n * mh);
+            linear(&prefixes[start * d..], n, d, &b.mod_fc1, m1, mh, Parallelism::None);
+            silu_slice(m1);
+            let m = grow(&mut s.d, n * 3 * d);
+            linear(m1, n, mh, &b.mod_fc2, m, 3 * d, Parallelism::None);
+            let zt = &mut z[start * d..(start + n) * d];
+            let u = grow(&mut s.g, n * d);
+            for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(3 * d)).zip(u.chunks_exact_mut(d)) {
+                modulated_row(zi, &mi[..d], &mi[d..2 * d], ADALN_EPS, ui);
+            }
+            let y = grow(&mut s.f, n * d);
+            let hidden = grow(&mut s.e, n * b.fc1.d_out);
+            gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
+            for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(3 * d)).zip(y.chunks_exact(d)) {
+                let gate = &mi[2 * d..];
+                zi.iter_mut().zip(gate).zip(yi).for_each(|((z, g), y)| *z += g * y);
+            }
+        }
+    }
+}
