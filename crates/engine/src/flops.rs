@@ -58,14 +58,23 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
                         + 2.0 * mm(rows, f.predictor_mlp_dim, d))
             };
             let rows = predictor_rows.unwrap_or(m).min(m);
-            // The last prefix layer: keys/values for every token, the rest for the wanted
-            // (last `rows`) prefixes only.
-            let last_layer = mm(m, 3 * d, d)
-                + mm(rows, d, d)
-                + 2.0 * mm(rows, f.prefix_mlp_dim, d)
-                + (m - rows..m).map(|j| 4.0 * ((j + 1 + state) * d) as f64).sum::<f64>();
-            let prefix_exec = f.prefix_depth.saturating_sub(1) as f64 * (layer(m) + attn(state, m)) + last_layer;
-            let prefix_ref = f.prefix_depth as f64 * (layer(m + state) + attn(0, m + state));
+            // The last prefix layer over `tokens` tokens, the first `first_key` keys (the
+            // state token) from elsewhere: keys/values for every token, the rest for the wanted
+            // (last `rows`) prefixes only (the engine and burn alike); all of it for every output.
+            let last_layer = |first_key: usize, tokens: usize| {
+                if predictor_rows.is_none() {
+                    return layer(tokens) + attn(first_key, tokens);
+                }
+                mm(tokens, 3 * d, d)
+                    + mm(rows, d, d)
+                    + 2.0 * mm(rows, f.prefix_mlp_dim, d)
+                    + (tokens - rows..tokens)
+                        .map(|j| 4.0 * ((j + 1 + first_key) * d) as f64)
+                        .sum::<f64>()
+            };
+            let depth = f.prefix_depth.saturating_sub(1) as f64;
+            let prefix_exec = depth * (layer(m) + attn(state, m)) + last_layer(state, m);
+            let prefix_ref = depth * (layer(m + state) + attn(0, m + state)) + last_layer(0, m + state);
             let state_ref = state as f64 * (mm(1, f.state_hidden, d) + mm(1, d, f.state_hidden));
             (
                 act_exec + prefix_exec + predictor(rows),
@@ -137,7 +146,8 @@ mod tests {
             p.executed,
             predictor / 5.0 + action + 2.0 * (prefix_layer + attn) + last_layer
         );
-        assert_eq!(p.reference, f.reference - predictor * 4.0 / 5.0);
+        let skipped = 2.0 * 5.0 * (192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * (1.0 + 2.0 + 3.0 + 4.0 + 5.0);
+        assert_eq!(p.reference, f.reference - predictor * 4.0 / 5.0 - skipped);
         assert_eq!(plan_dynamics_flops(&l, 1, 5), g);
         let long = l.with_variant(Variant::LongAction).unwrap();
         let h = dynamics_flops(&long, 1, 5);

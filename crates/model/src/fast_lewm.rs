@@ -75,6 +75,22 @@ impl PrefixTransformer {
         }
         self.norm.forward(x)
     }
+
+    /// [`Self::forward`] at token positions `at` only (ascending): `[B, at.len(), D]`. Only the
+    /// norm reads the last block's output, so past its keys/values that block runs on the
+    /// wanted tokens alone (inference only).
+    pub fn forward_at(&self, tokens: Tensor<3>, at: &[usize]) -> Tensor<3> {
+        let Some((last, rest)) = self.blocks.split_last() else {
+            return self.norm.forward(tokens);
+        };
+        let mut x = tokens;
+        for block in rest {
+            x = block.forward(x);
+        }
+        let idx: Vec<i64> = at.iter().map(|&p| p as i64).collect();
+        let idx = Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(idx, [at.len()]), &x.device());
+        self.norm.forward(last.forward_at(x, at, idx))
+    }
 }
 
 /// One action-modulated residual block: `z += gate * MLP(modulate(LN(z), shift, scale))`, with
@@ -155,17 +171,29 @@ impl FastLewmDynamics {
     /// Prefix tokens p_1..p_H [B, H, D] of z_t [B, D] and action blocks [B, H, 5A]. Positions
     /// are 0 for the state token and 1..H for the action tokens, with or without a state token.
     pub fn prefixes(&self, z_t: Tensor<2>, action_blocks: Tensor<3>) -> Tensor<3> {
+        self.prefixes_at(z_t, action_blocks, None)
+    }
+
+    /// [`Self::prefixes`], or with `outputs` (ascending, below H) those prefixes alone,
+    /// `[B, outputs.len(), D]`, computed as [`PrefixTransformer::forward_at`] does.
+    pub fn prefixes_at(&self, z_t: Tensor<2>, action_blocks: Tensor<3>, outputs: Option<&[usize]>) -> Tensor<3> {
         let actions = self.action_encoder.forward(action_blocks);
         let [b, h, d] = actions.dims();
         let device = actions.device();
         let positions = sinusoidal_positions(h + 1, d, &device).reshape([1, h + 1, d]);
-        match &self.state_token {
+        let (tokens, offset) = match &self.state_token {
             Some(state) => {
                 let state = state.forward(z_t).reshape([b, 1, d]);
-                let tokens = Tensor::cat(vec![state, actions], 1) + positions;
-                self.prefix_encoder.forward(tokens).narrow(1, 1, h)
+                (Tensor::cat(vec![state, actions], 1) + positions, 1)
             }
-            None => self.prefix_encoder.forward(actions + positions.narrow(1, 1, h)),
+            None => (actions + positions.narrow(1, 1, h), 0),
+        };
+        match outputs {
+            Some(outputs) => {
+                let at: Vec<usize> = outputs.iter().map(|o| o + offset).collect();
+                self.prefix_encoder.forward_at(tokens, &at)
+            }
+            None => self.prefix_encoder.forward(tokens).narrow(1, offset, h),
         }
     }
 

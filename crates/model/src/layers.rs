@@ -117,6 +117,37 @@ impl SelfAttention {
         };
         self.out.forward(context.swap_dims(1, 2).reshape([b, t, h * hd]))
     }
+
+    /// [`Self::forward`] at the query positions `at` only (ascending; `idx` the same as a
+    /// tensor): `[B, at.len(), width]`. Keys and values come from every token; under `causal`
+    /// query `at[i]` sees tokens `0..=at[i]`. No attention dropout (inference only).
+    pub fn forward_at(&self, x: Tensor<3>, at: &[usize], idx: Tensor<1, Int>) -> Tensor<3> {
+        let [b, t, _] = x.dims();
+        let (h, hd, w) = (self.heads, self.head_dim, at.len());
+        let mut qkv = self.qkv.forward(x).chunk(3, 2).into_iter();
+        let q = qkv
+            .next()
+            .unwrap()
+            .select(1, idx)
+            .reshape([b, w, h, hd])
+            .swap_dims(1, 2);
+        let (k, v) = (qkv.next().unwrap(), qkv.next().unwrap());
+        let (k, v) = (
+            k.reshape([b, t, h, hd]).swap_dims(1, 2),
+            v.reshape([b, t, h, hd]).swap_dims(1, 2),
+        );
+        let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
+        let scores = if self.causal {
+            // True where key j lies after query position at[i]: the future to hide.
+            let hide: Vec<bool> = at.iter().flat_map(|&p| (0..t).map(move |j| j > p)).collect();
+            let mask = Tensor::<2, Bool>::from_data(TensorData::new(hide, [w, t]), &scores.device());
+            scores.mask_fill(mask.unsqueeze::<4>().expand([b, h, w, t]), f32::NEG_INFINITY)
+        } else {
+            scores
+        };
+        let context = softmax(scores, 3).matmul(v);
+        self.out.forward(context.swap_dims(1, 2).reshape([b, w, h * hd]))
+    }
 }
 
 /// Linear -> GELU (exact) -> dropout -> Linear -> dropout.
@@ -166,6 +197,14 @@ impl TransformerBlock {
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let x = x.clone() + self.dropout.forward(self.attn.forward(self.norm1.forward(x)));
+        x.clone() + self.mlp.forward(self.norm2.forward(x))
+    }
+
+    /// The block's output at positions `at` only (see [`SelfAttention::forward_at`]):
+    /// `[B, at.len(), width]`; inference only.
+    pub fn forward_at(&self, x: Tensor<3>, at: &[usize], idx: Tensor<1, Int>) -> Tensor<3> {
+        let attn = self.attn.forward_at(self.norm1.forward(x.clone()), at, idx.clone());
+        let x = x.select(1, idx) + attn;
         x.clone() + self.mlp.forward(self.norm2.forward(x))
     }
 }

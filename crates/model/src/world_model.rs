@@ -134,7 +134,8 @@ impl WorldModel {
 
     /// [`Self::predict`] at the output indices `outputs` only (ascending): `[B, outputs.len(), D]`.
     /// Fast-LeWM runs its parallel predictor on those prefixes alone (predictor token k reads
-    /// prefix k only); LeWM rolls out every step and keeps the wanted ones.
+    /// prefix k only), and its last prefix layer past the keys/values too; LeWM rolls out every
+    /// step and keeps the wanted ones.
     pub fn predict_outputs(
         &self,
         z_t: Tensor<2>,
@@ -159,9 +160,9 @@ impl WorldModel {
                     return self.predict(z_t, action_blocks);
                 }
                 let blocks = self.model_blocks(action_blocks)?;
-                let prefixes = m.prefixes(z_t.clone(), blocks);
-                let idx = picks(prefixes.dims()[1])?;
-                Ok(m.predictor.forward(z_t, prefixes.select(1, idx)))
+                picks(blocks.dims()[1])?;
+                let prefixes = m.prefixes_at(z_t.clone(), blocks, Some(outputs));
+                Ok(m.predictor.forward(z_t, prefixes))
             }
             _ => {
                 let all = self.predict(z_t, action_blocks)?;
