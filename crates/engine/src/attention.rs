@@ -6,6 +6,8 @@ use crate::gemm::product;
 
 /// Most keys one dynamics query may see.
 pub const MAX_KEYS: usize = 32;
+/// Most heads of a dynamics attention (LeWM's predictor has 16).
+const MAX_HEADS: usize = 32;
 
 #[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -69,27 +71,36 @@ fn attend_one_body<'a>(
     kv: impl Fn(usize) -> (&'a [f32], &'a [f32]),
     ctx: &mut [f32],
 ) {
+    assert!(heads <= MAX_HEADS, "attention with {heads} heads");
     let scale = 1.0 / (head_dim as f32).sqrt();
+    // Every head's scores first, so the exponentials run as one vector pass over heads x n.
+    let mut w = [0f32; MAX_HEADS * MAX_KEYS];
+    let w = &mut w[..heads * n];
+    for j in 0..n {
+        let k = kv(j).0;
+        for h in 0..heads {
+            let span = h * head_dim..(h + 1) * head_dim;
+            w[h * n + j] = dot(&q[span.clone()], &k[span]) * scale;
+        }
+    }
+    for row in w.chunks_exact_mut(n) {
+        let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s));
+        row.iter_mut().for_each(|s| *s -= max);
+    }
+    crate::gelu::exp_slice(w);
+    for row in w.chunks_exact_mut(n) {
+        let inv = 1.0 / row.iter().sum::<f32>();
+        row.iter_mut().for_each(|s| *s *= inv);
+    }
     ctx.fill(0.0);
-    let mut w = [0f32; MAX_KEYS];
-    for h in 0..heads {
-        let span = h * head_dim..(h + 1) * head_dim;
-        let qh = &q[span.clone()];
-        let mut max = f32::NEG_INFINITY;
-        for (j, wj) in w.iter_mut().enumerate().take(n) {
-            *wj = dot(qh, &kv(j).0[span.clone()]) * scale;
-            max = max.max(*wj);
-        }
-        let mut sum = 0.0;
-        for wj in w.iter_mut().take(n) {
-            *wj = crate::gelu::exp(*wj - max);
-            sum += *wj;
-        }
-        let out = &mut ctx[span.clone()];
-        for (j, wj) in w.iter().enumerate().take(n) {
-            let p = wj / sum;
-            out.iter_mut()
-                .zip(&kv(j).1[span.clone()])
+    for j in 0..n {
+        let v = kv(j).1;
+        for h in 0..heads {
+            let p = w[h * n + j];
+            let span = h * head_dim..(h + 1) * head_dim;
+            ctx[span.clone()]
+                .iter_mut()
+                .zip(&v[span])
                 .for_each(|(o, v)| *o += p * v);
         }
     }

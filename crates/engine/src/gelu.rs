@@ -91,6 +91,17 @@ pub fn gelu_slice(xs: &mut [f32]) {
     xs.iter_mut().for_each(|v| *v = gelu(*v));
 }
 
+/// e^x in place over a slice (attention's softmax weights).
+pub fn exp_slice(xs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide::available() {
+        // SAFETY: the CPU has AVX-512F and DQ.
+        unsafe { wide::exp_all(xs) };
+        return;
+    }
+    xs.iter_mut().for_each(|v| *v = exp(*v));
+}
+
 /// SiLU in place over a slice.
 pub fn silu_slice(xs: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
@@ -196,6 +207,13 @@ mod wide {
     /// # Safety
     /// AVX-512F and DQ present.
     #[target_feature(enable = "avx512f,avx512dq")]
+    pub unsafe fn exp_all(xs: &mut [f32]) {
+        map!(xs, exp)
+    }
+
+    /// # Safety
+    /// AVX-512F and DQ present.
+    #[target_feature(enable = "avx512f,avx512dq")]
     pub unsafe fn silu(xs: &mut [f32]) {
         map!(xs, silu16)
     }
@@ -285,7 +303,13 @@ mod tests {
         gelu_slice(&mut g);
         let mut s = xs.clone();
         silu_slice(&mut s);
+        let mut e = xs.clone();
+        exp_slice(&mut e);
         let (mut worst_gelu, mut worst_silu) = (0f64, 0f64);
+        for (x, e) in xs.iter().zip(&e).filter(|(x, _)| x.abs() < 80.0) {
+            let rel = (*e as f64 / (*x as f64).exp() - 1.0).abs();
+            assert!(rel < 5e-7, "exp_slice({x}) rel error {rel:e}");
+        }
         for ((x, g), s) in xs.iter().zip(&g).zip(&s) {
             let xd = *x as f64;
             let g64 = 0.5 * xd * (1.0 + erf64(xd / std::f64::consts::SQRT_2));
