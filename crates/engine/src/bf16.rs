@@ -12,7 +12,10 @@
 //! Linux must grant the process the tile-data state first (`arch_prctl(ARCH_REQ_XCOMP_PERM)`).
 
 use std::cell::{Cell, RefCell};
+use std::ops::Range;
 use std::sync::OnceLock;
+
+use crate::kernel::Start;
 
 /// Number format of the dynamics' matrix products.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -101,28 +104,56 @@ impl PackedBf16 {
 /// `y[r, j] = bias[j] + sum_k bf16(x[r, k]) bf16(W[k, j])` (fp32 sums), as
 /// [`crate::kernel::matmul_bias`]. Callers check [`amx_available`] first.
 pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedBf16, bias: &[f32], y: &mut [f32], ldy: usize) {
-    let (k, n) = (w.k, w.n);
+    assert_eq!(bias.len(), w.n, "matmul: bias width");
+    matmul_part(x, rows, ldx, w, 0..w.n, 0..w.k, Start::Bias(bias), y, ldy);
+}
+
+/// [`crate::kernel::matmul_part`] in bf16: columns `cols` and inner indices `ks` of `W` only,
+/// `x` starting at column `ks.start`. Both ranges start on a 32 boundary.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_part(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    w: &PackedBf16,
+    cols: Range<usize>,
+    ks: Range<usize>,
+    start: Start,
+    y: &mut [f32],
+    ldy: usize,
+) {
+    let (n, kw) = (cols.len(), ks.len());
     if rows == 0 || n == 0 {
         return;
     }
     assert!(amx_available(), "bf16 products need AMX");
-    assert!(ldx >= k && ldy >= n && bias.len() == n);
-    assert!(x.len() >= (rows - 1) * ldx + k, "matmul: x too short");
+    assert!(
+        cols.start.is_multiple_of(NP) && cols.end <= w.n && ks.start.is_multiple_of(KT) && ks.end <= w.k,
+        "bf16 matmul: columns {cols:?} of {}, k {ks:?} of {}",
+        w.n,
+        w.k
+    );
+    if let Start::Bias(b) = start {
+        assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
+    }
+    assert!(ldx >= kw && ldy >= n);
+    assert!(x.len() >= (rows - 1) * ldx + kw, "matmul: x too short");
     assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
     ROWS.with_borrow_mut(|a| {
-        // Rows padded to tiles of 16, k to steps of 32, both with zeros.
-        let (rows_p, kp) = (rows.next_multiple_of(16), k.next_multiple_of(KT));
+        // Rows padded to tiles of 16, k to steps of 32, both with zeros (so the weights of a
+        // partial last step meet zeros).
+        let (rows_p, kp) = (rows.next_multiple_of(16), kw.next_multiple_of(KT));
         a.clear();
         a.resize(rows_p * kp, 0);
         for r in 0..rows {
-            let (src, dst) = (&x[r * ldx..r * ldx + k], &mut a[r * kp..r * kp + k]);
+            let (src, dst) = (&x[r * ldx..r * ldx + kw], &mut a[r * kp..r * kp + kw]);
             dst.iter_mut().zip(src).for_each(|(d, s)| *d = to_bf16(*s));
         }
         // SAFETY: AMX is available (asserted); `a` holds rows_p x kp bf16, `w` its full tiles,
         // and every write to y is bounds-checked inside.
         #[cfg(target_arch = "x86_64")]
         unsafe {
-            amx::product(a, rows, rows_p, kp, w, bias, y, ldy)
+            amx::product(a, rows, rows_p, kp, w, cols, ks.start / KT, start, y, ldy)
         };
     });
 }
@@ -131,7 +162,10 @@ pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedBf16, bias: &[f
 mod amx {
     use std::arch::asm;
 
+    use std::ops::Range;
+
     use super::{KT, NP, PackedBf16};
+    use crate::kernel::Start;
 
     /// CPU has AMX-TILE, AMX-BF16 (CPUID 7.0 EDX bits 24, 22) and Linux grants the tile state.
     pub fn request() -> bool {
@@ -176,8 +210,9 @@ mod amx {
     }
 
     /// # Safety
-    /// AMX granted; `a` is `rows_p x kp` bf16 (rows_p a multiple of 16, kp of 32) and `w` has
-    /// `kp / 32` k-steps; `y` rows `0..rows` of `w.n` columns at stride `ldy` exist.
+    /// AMX granted; `a` is `rows_p x kp` bf16 (rows_p a multiple of 16, kp of 32) for the k-steps
+    /// from `step0` on, which `w` has; `y` rows `0..rows` of `cols.len()` columns at stride `ldy`
+    /// exist.
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn product(
         a: &[u16],
@@ -185,19 +220,23 @@ mod amx {
         rows_p: usize,
         kp: usize,
         w: &PackedBf16,
-        bias: &[f32],
+        cols: Range<usize>,
+        step0: usize,
+        start: Start,
         y: &mut [f32],
         ldy: usize,
     ) {
         let ksteps = w.ksteps();
-        debug_assert_eq!(ksteps * KT, kp);
+        let steps = kp / KT;
+        debug_assert!(step0 + steps <= ksteps);
         let cfg = config();
         let a_stride = kp * 2;
         let mut out = [0f32; 32 * 32];
         // SAFETY: cfg is a valid palette-1 configuration.
         unsafe { asm!("ldtilecfg [{}]", in(reg) cfg.as_ptr(), options(nostack, readonly)) };
-        for p in 0..w.n.div_ceil(NP) {
-            let (c0, cols) = (p * NP, NP.min(w.n - p * NP));
+        for p in cols.start / NP..cols.end.div_ceil(NP) {
+            let (c0, width) = (p * NP, NP.min(cols.end - p * NP));
+            let yc = c0 - cols.start;
             for r0 in (0..rows_p).step_by(32) {
                 let two = r0 + 32 <= rows_p;
                 // SAFETY (the asm blocks): every tile load reads 16 rows of 64 bytes inside `a`
@@ -211,9 +250,9 @@ mod amx {
                         "tilezero tmm3",
                         options(nostack, nomem)
                     );
-                    for c in 0..ksteps {
+                    for c in 0..steps {
                         let a0 = a.as_ptr().add(r0 * kp + c * KT);
-                        let b0 = w.data.as_ptr().add((p * ksteps + c) * 2 * 512);
+                        let b0 = w.data.as_ptr().add((p * ksteps + step0 + c) * 2 * 512);
                         asm!(
                             "tileloadd tmm4, [{a} + {sa}*1]",
                             "tileloadd tmm6, [{b} + {sb}*1]",
@@ -254,10 +293,15 @@ mod amx {
                 }
                 let valid = rows.saturating_sub(r0).min(if two { 32 } else { 16 });
                 for i in 0..valid {
-                    let dst = &mut y[(r0 + i) * ldy + c0..(r0 + i) * ldy + c0 + cols];
-                    let src = &out[i * 32..i * 32 + cols];
-                    for ((d, s), b) in dst.iter_mut().zip(src).zip(&bias[c0..c0 + cols]) {
-                        *d = s + b;
+                    let dst = &mut y[(r0 + i) * ldy + yc..(r0 + i) * ldy + yc + width];
+                    let src = &out[i * 32..i * 32 + width];
+                    match start {
+                        Start::Bias(bias) => {
+                            for ((d, s), b) in dst.iter_mut().zip(src).zip(&bias[c0..c0 + width]) {
+                                *d = s + b;
+                            }
+                        }
+                        Start::Add => dst.iter_mut().zip(src).for_each(|(d, s)| *d += s),
                     }
                 }
             }
@@ -318,6 +362,35 @@ mod tests {
                         "[{rows}x{k}x{n}] ({r}, {j}): {got} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    /// Column and k ranges (an MLP blocked by hidden units) compose to the whole bf16 product.
+    #[test]
+    fn amx_ranges_compose_to_the_whole_product() {
+        if !amx_available() {
+            eprintln!("no AMX here: skipped");
+            return;
+        }
+        let (rows, k, n) = (37, 200, 70);
+        let x: Vec<f32> = (0..rows * k).map(|i| ((i * 7919) % 997) as f32 / 498.0 - 1.0).collect();
+        let w: Vec<f32> = (0..k * n).map(|i| ((i * 104_729) % 991) as f32 / 495.0 - 1.0).collect();
+        let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
+        let packed = PackedBf16::new(&w, k, n);
+        let mut whole = vec![0f32; rows * n];
+        matmul_bias(&x, rows, k, &packed, &b, &mut whole, n);
+        let mut cols = vec![f32::NAN; rows * n];
+        matmul_part(&x, rows, k, &packed, 0..32, 0..k, Start::Bias(&b), &mut cols, n);
+        matmul_part(&x, rows, k, &packed, 32..n, 0..k, Start::Bias(&b), &mut cols[32..], n);
+        let mut ks = vec![f32::NAN; rows * n];
+        matmul_part(&x, rows, k, &packed, 0..n, 0..96, Start::Bias(&b), &mut ks, n);
+        matmul_part(&x[96..], rows, k, &packed, 0..n, 96..k, Start::Add, &mut ks, n);
+        for r in 0..rows {
+            for j in 0..n {
+                let want = whole[r * n + j];
+                assert!((cols[r * n + j] - want).abs() < 1e-4, "cols ({r}, {j})");
+                assert!((ks[r * n + j] - want).abs() < 1e-3, "ks ({r}, {j})");
             }
         }
     }

@@ -1,12 +1,14 @@
 //! Matrix products: layers through our packed-weight kernel (`kernel`), the encoder's strided
-//! attention products through the `gemm` crate, and the GELU MLP done in row tiles so its wide
-//! hidden activations stay in cache between the two products.
+//! attention products through the `gemm` crate, and the MLP blocked so its wide hidden
+//! activations stay in cache between the two products.
 
 use gemm::Parallelism;
 use rayon::prelude::*;
 
+use std::ops::Range;
+
 use crate::bf16::{self, Precision};
-use crate::kernel::{MR, matmul_bias};
+use crate::kernel::{MR, Start, matmul_bias, matmul_part};
 
 use crate::gelu::gelu_slice;
 use crate::weights::Dense;
@@ -41,6 +43,28 @@ pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], 
         let n = share.min(rows - r0);
         matmul_bias(&x[r0 * ldx..], n, ldx, w, &layer.b, ys, ldy);
     });
+}
+
+/// [`linear`] restricted to `layer`'s output columns `cols` and inputs `ks` (`x` starting at
+/// input `ks.start`), on this thread, in the thread's precision
+/// ([`crate::kernel::matmul_part`]).
+#[allow(clippy::too_many_arguments)]
+pub fn linear_part(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    layer: &Dense,
+    cols: Range<usize>,
+    ks: Range<usize>,
+    start: Start,
+    y: &mut [f32],
+    ldy: usize,
+) {
+    if bf16::current() == Precision::Bf16 && bf16::amx_available() {
+        bf16::matmul_part(x, rows, ldx, layer.packed_bf16(), cols, ks, start, y, ldy);
+    } else {
+        matmul_part(x, rows, ldx, layer.packed(), cols, ks, start, y, ldy);
+    }
 }
 
 /// `dst = a b` for general strided operands (the encoder's attention products).
@@ -90,22 +114,72 @@ pub fn product(
     }
 }
 
-/// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows, ROW_TILE rows at a time.
-/// `hidden` is scratch of at least `ROW_TILE * fc1.d_out`.
+/// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows ([`mlp`] with GELU).
 pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], par: Parallelism) {
+    mlp(x, rows, fc1, gelu_slice, fc2, hidden, y, par);
+}
+
+/// Hidden units per step of a blocked MLP: fc1's columns and fc2's matching rows (256 x 192
+/// floats each, 192 KiB) and the step's hidden slice stay in L2 together.
+const HIDDEN_STEP: usize = 256;
+/// Most rows of one blocked-MLP tile (the slice is 384 x 256 floats, 384 KiB).
+const MLP_TILE: usize = 384;
+
+/// `y = act(x W1 + b1) W2 + b2` over `rows` contiguous rows. `hidden` is scratch of at least
+/// `ROW_TILE * fc1.d_out`.
+///
+/// On one thread (the dynamics) the hidden layer is never materialised whole: per row tile, a
+/// step of HIDDEN_STEP hidden units runs fc1 on those columns, the activation, and fc2 on the
+/// matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2 MiB)
+/// next to the weights streaming through L2 evicted both; `kernel_bench` loses 13-15% on a
+/// product whose output is not in cache. With `par` (the encoder) rows are split over the
+/// threads per product, ROW_TILE rows at a time, the hidden layer whole.
+#[allow(clippy::too_many_arguments)]
+pub fn mlp(
+    x: &[f32],
+    rows: usize,
+    fc1: &Dense,
+    act: fn(&mut [f32]),
+    fc2: &Dense,
+    hidden: &mut [f32],
+    y: &mut [f32],
+    par: Parallelism,
+) {
     let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
-    for (start, r) in row_tiles(rows) {
-        let hid = &mut hidden[..r * h];
-        linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
-        gelu_slice(hid);
-        linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
+    if matches!(par, Parallelism::Rayon(n) if n > 1) {
+        for (start, r) in row_tiles(rows) {
+            let hid = &mut hidden[..r * h];
+            linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
+            act(hid);
+            linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
+        }
+        return;
+    }
+    let step = HIDDEN_STEP.min(h).max(1);
+    let tile = MLP_TILE.min(hidden.len() / step).max(1);
+    for (start, r) in tiles_of(rows, tile) {
+        let (xt, yt) = (&x[start * d..(start + r) * d], &mut y[start * o..(start + r) * o]);
+        for h0 in (0..h).step_by(step) {
+            let hs = h0..(h0 + step).min(h);
+            let w = hs.len();
+            let hid = &mut hidden[..r * w];
+            linear_part(xt, r, d, fc1, hs.clone(), 0..d, Start::Bias(&fc1.b), hid, w);
+            act(hid);
+            let start = if h0 == 0 { Start::Bias(&fc2.b) } else { Start::Add };
+            linear_part(hid, r, w, fc2, 0..o, hs, start, yt, o);
+        }
     }
 }
 
 /// `rows` split into near-equal tiles of at most ROW_TILE rows, as (start, rows): 250 rows are
 /// two tiles of 125, not 192 + 58 (a short tile reuses each weight panel for few rows).
 pub fn row_tiles(rows: usize) -> impl Iterator<Item = (usize, usize)> {
-    let tiles = rows.div_ceil(ROW_TILE).max(1);
+    tiles_of(rows, ROW_TILE)
+}
+
+/// `rows` in near-equal tiles of at most `max` rows, as (start, rows).
+pub fn tiles_of(rows: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
+    let tiles = rows.div_ceil(max).max(1);
     (0..tiles).map(move |t| {
         let (base, extra) = (rows / tiles, rows % tiles);
         (t * base + t.min(extra), base + usize::from(t < extra))

@@ -11,6 +11,8 @@
 //! first tile of every block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s
 //! on one core). Edge columns are masked, edge rows use a narrower tile of the same kernel.
 
+use std::ops::Range;
+
 use crate::packed::{NR, PackedMatrix};
 
 /// Rows per register tile.
@@ -18,18 +20,58 @@ pub const MR: usize = 12;
 /// Depth of one k-block.
 pub const KC: usize = 256;
 
+/// How a product's accumulators start.
+#[derive(Clone, Copy, Debug)]
+pub enum Start<'a> {
+    /// `y = bias + x W`; the bias spans the matrix's full width (indexed by absolute column).
+    Bias(&'a [f32]),
+    /// `y += x W`: a partial sum over another range of k continues.
+    Add,
+}
+
 /// `y[r, j] = bias[j] + sum_k x[r * ldx + k] W[k, j]` for `rows` rows, `y` row `r` at `r * ldy`.
 pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
-    let (k, n) = (w.k(), w.n());
+    assert_eq!(bias.len(), w.n(), "matmul: bias width");
+    matmul_part(x, rows, ldx, w, 0..w.n(), 0..w.k(), Start::Bias(bias), y, ldy);
+}
+
+/// The product restricted to columns `cols` and inner indices `ks` of `W`:
+/// `y[r, j - cols.start] (start) + sum_{k in ks} x[r * ldx + k - ks.start] W[k, j]`. An MLP
+/// blocked by hidden units runs its first product on a range of columns and its second on the
+/// matching range of k. `cols` starts on a panel boundary and ends on one or at `W`'s width.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_part(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    w: &PackedMatrix,
+    cols: Range<usize>,
+    ks: Range<usize>,
+    start: Start,
+    y: &mut [f32],
+    ldy: usize,
+) {
+    let (n, kw) = (cols.len(), ks.len());
     if rows == 0 || n == 0 {
         return;
     }
-    assert!(ldx >= k && ldy >= n && bias.len() == n);
-    assert!(x.len() >= (rows - 1) * ldx + k, "matmul: x too short");
+    assert!(
+        cols.start.is_multiple_of(NR) && (cols.end.is_multiple_of(NR) || cols.end == w.n()) && cols.end <= w.n(),
+        "matmul: columns {cols:?} of {}",
+        w.n()
+    );
+    assert!(ks.end <= w.k(), "matmul: k range {ks:?} of {}", w.k());
+    if let Start::Bias(b) = start {
+        assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
+    }
+    assert!(ldx >= kw && ldy >= n);
+    assert!(x.len() >= (rows - 1) * ldx + kw, "matmul: x too short");
     assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
-    if k == 0 {
-        for r in 0..rows {
-            y[r * ldy..r * ldy + n].copy_from_slice(bias);
+    if kw == 0 {
+        if let Start::Bias(b) = start {
+            for r in 0..rows {
+                y[r * ldy..r * ldy + n].copy_from_slice(&b[cols.clone()]);
+            }
         }
         return;
     }
@@ -37,10 +79,10 @@ pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &
     if has_avx512() {
         // SAFETY: the CPU has AVX-512F and FMA; the asserts above bound every row and column
         // the kernel reads from x or writes to y.
-        unsafe { avx512::matmul(x, rows, ldx, w, bias, y, ldy) };
+        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, y, ldy) };
         return;
     }
-    portable(x, rows, ldx, w, bias, y, ldy);
+    portable(x, rows, ldx, w, cols, ks, start, y, ldy);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -50,21 +92,35 @@ fn has_avx512() -> bool {
 
 /// The same product without SIMD intrinsics (any CPU; also the kernel's test reference for the
 /// panel walk).
-pub fn portable(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
-    let (k, n) = (w.k(), w.n());
-    for r in 0..rows {
-        y[r * ldy..r * ldy + n].copy_from_slice(bias);
+#[allow(clippy::too_many_arguments)]
+pub fn portable(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    w: &PackedMatrix,
+    cols: Range<usize>,
+    ks: Range<usize>,
+    start: Start,
+    y: &mut [f32],
+    ldy: usize,
+) {
+    let n = cols.len();
+    if let Start::Bias(b) = start {
+        for r in 0..rows {
+            y[r * ldy..r * ldy + n].copy_from_slice(&b[cols.clone()]);
+        }
     }
-    for p in 0..w.panels() {
-        let (c0, cols) = (p * NR, NR.min(n - p * NR));
-        let panel = w.block(p, 0, k);
+    for p in cols.start / NR..cols.end.div_ceil(NR) {
+        let c0 = p * NR - cols.start;
+        let width = NR.min(cols.end - p * NR);
+        let panel = w.block(p, ks.start, ks.len());
         for r in 0..rows {
             let mut acc = [0f32; NR];
             for (kk, wrow) in panel.chunks_exact(NR).enumerate() {
                 let a = x[r * ldx + kk];
                 acc.iter_mut().zip(wrow).for_each(|(acc, w)| *acc = a.mul_add(*w, *acc));
             }
-            y[r * ldy + c0..r * ldy + c0 + cols]
+            y[r * ldy + c0..r * ldy + c0 + width]
                 .iter_mut()
                 .zip(&acc)
                 .for_each(|(y, a)| *y += a);
@@ -76,11 +132,14 @@ pub fn portable(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f3
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::{KC, MR};
+    use std::ops::Range;
+
+    use super::{KC, MR, Start};
     use crate::packed::{NR, PackedMatrix};
 
     /// # Safety
-    /// AVX-512F and FMA present; `x`, `y`, `bias` as checked by [`super::matmul_bias`].
+    /// AVX-512F and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
+    /// [`super::matmul_part`].
     #[target_feature(enable = "avx512f,fma")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn matmul(
@@ -88,27 +147,32 @@ mod avx512 {
         rows: usize,
         ldx: usize,
         w: &PackedMatrix,
-        bias: &[f32],
+        cols: Range<usize>,
+        ks: Range<usize>,
+        start: Start,
         y: &mut [f32],
         ldy: usize,
     ) {
-        let (k, n) = (w.k(), w.n());
+        let (p0, p1) = (cols.start / NR, cols.end.div_ceil(NR));
         let yp = y.as_mut_ptr();
         let tiles = rows.div_ceil(MR);
-        for k0 in (0..k).step_by(KC) {
-            let kc = KC.min(k - k0);
-            for p in 0..w.panels() {
+        for k0 in ks.clone().step_by(KC) {
+            let kc = KC.min(ks.end - k0);
+            for p in p0..p1 {
                 let c0 = p * NR;
-                let cols = NR.min(n - c0);
-                let mask = if cols == NR { u32::MAX } else { (1u32 << cols) - 1 };
+                let width = NR.min(cols.end - c0);
+                let mask = if width == NR { u32::MAX } else { (1u32 << width) - 1 };
                 let b = w.block(p, k0, kc).as_ptr();
-                let init = (k0 == 0).then(|| bias[c0..].as_ptr());
+                let init = match (k0 == ks.start, start) {
+                    (true, Start::Bias(bias)) => Some(bias[c0..].as_ptr()),
+                    _ => None,
+                };
                 // The block the next pass needs: fetched into L2 a slice per row tile while
                 // this one computes (from L3 the first tile would otherwise wait on it).
-                let next = if p + 1 < w.panels() {
+                let next = if p + 1 < p1 {
                     Some(w.block(p + 1, k0, kc))
-                } else if k0 + KC < k {
-                    Some(w.block(0, k0 + KC, KC.min(k - k0 - KC)))
+                } else if k0 + KC < ks.end {
+                    Some(w.block(p0, k0 + KC, KC.min(ks.end - k0 - KC)))
                 } else {
                     None
                 };
@@ -122,10 +186,11 @@ mod avx512 {
                             unsafe { _mm_prefetch::<_MM_HINT_T1>(nb.as_ptr().add(line * 16).cast()) };
                         }
                     }
-                    let (a, lda) = (x[t0 * ldx + k0..].as_ptr(), ldx);
+                    let (a, lda) = (x[t0 * ldx + k0 - ks.start..].as_ptr(), ldx);
                     // SAFETY: rows t0..t0 + r of y exist (checked by the caller) and columns
-                    // c0..c0 + cols < n <= ldy; the mask keeps every access inside them.
-                    let c = unsafe { yp.add(t0 * ldy + c0) };
+                    // c0 - cols.start + width <= cols.len() <= ldy; the mask keeps every access
+                    // inside them.
+                    let c = unsafe { yp.add(t0 * ldy + c0 - cols.start) };
                     // SAFETY: a: r rows of kc floats at stride ldx (checked by the caller), b: kc * NR
                     // floats; see above for c.
                     unsafe {
@@ -245,7 +310,7 @@ mod tests {
         if simd {
             matmul_bias(&x, rows, ldx, &packed, &b, &mut y, ldy);
         } else {
-            portable(&x, rows, ldx, &packed, &b, &mut y, ldy);
+            portable(&x, rows, ldx, &packed, 0..n, 0..k, Start::Bias(&b), &mut y, ldy);
         }
         let want = naive(&x, rows, ldx, &w, &b, k, n);
         for r in 0..rows {
@@ -281,6 +346,42 @@ mod tests {
             ] {
                 check(rows, k, n, k, n, simd);
                 check(rows, k, n, k + 5, n + 3, simd);
+            }
+        }
+    }
+
+    /// An MLP blocked by hidden units: column ranges of one product, then k ranges of the next
+    /// summed into one output (`Bias` then `Add`), give the whole product.
+    #[test]
+    fn column_and_k_ranges_compose_to_the_whole_product() {
+        let (rows, k, n) = (29, 300, 70);
+        let x = values(rows * k, 5);
+        let w = values(k * n, 9);
+        let b = values(n, 13);
+        let packed = PackedMatrix::new(&w, k, n);
+        let want = naive(&x, rows, k, &w, &b, k, n);
+        for simd in [true, false] {
+            let run = |x: &[f32], cols: Range<usize>, ks: Range<usize>, start: Start, y: &mut [f32], ldy: usize| {
+                if simd {
+                    matmul_part(x, rows, k, &packed, cols, ks, start, y, ldy)
+                } else {
+                    portable(x, rows, k, &packed, cols, ks, start, y, ldy)
+                }
+            };
+            // Columns: [0, 32) and [32, 70) (a masked last panel) into one output.
+            let mut y = vec![f32::NAN; rows * n];
+            run(&x, 0..32, 0..k, Start::Bias(&b), &mut y, n);
+            run(&x, 32..n, 0..k, Start::Bias(&b), &mut y[32..], n);
+            // k: [0, 100) from the bias, then [100, 300) added, x offset to each range's start.
+            let mut z = vec![f32::NAN; rows * n];
+            run(&x, 0..n, 0..100, Start::Bias(&b), &mut z, n);
+            run(&x[100..], 0..n, 100..k, Start::Add, &mut z, n);
+            for r in 0..rows {
+                for j in 0..n {
+                    let e = 1e-5 * (k as f64).sqrt();
+                    assert!((y[r * n + j] as f64 - want[r * n + j]).abs() <= e, "cols ({r}, {j})");
+                    assert!((z[r * n + j] as f64 - want[r * n + j]).abs() <= e, "ks ({r}, {j})");
+                }
             }
         }
     }

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use crate::bf16::{Precision, with_precision};
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::silu_slice;
-use crate::gemm::{gelu_mlp, linear, row_tiles};
+use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
 use crate::norm::modulated_row;
 use crate::scratch::{Scratch, ScratchPool, grow};
 
@@ -51,20 +51,19 @@ pub fn run(
 fn run_share(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut [f32], s: &mut Scratch) {
     let rows = z.len() / d;
     for b in blocks {
-        let mh = b.mod_fc1.d_out;
+        let hidden_len = ROW_TILE * b.fc1.d_out.max(b.mod_fc1.d_out);
         for (start, n) in row_tiles(rows) {
-            let m1 = grow(&mut s.c, n * mh);
-            linear(&prefixes[start * d..], n, d, &b.mod_fc1, m1, mh, Parallelism::None);
-            silu_slice(m1);
             let m = grow(&mut s.d, n * 3 * d);
-            linear(m1, n, mh, &b.mod_fc2, m, 3 * d, Parallelism::None);
+            let hidden = grow(&mut s.e, hidden_len);
+            let p = &prefixes[start * d..(start + n) * d];
+            mlp(p, n, &b.mod_fc1, silu_slice, &b.mod_fc2, hidden, m, Parallelism::None);
             let zt = &mut z[start * d..(start + n) * d];
             let u = grow(&mut s.g, n * d);
             for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(3 * d)).zip(u.chunks_exact_mut(d)) {
                 modulated_row(zi, &mi[..d], &mi[d..2 * d], ADALN_EPS, ui);
             }
             let y = grow(&mut s.f, n * d);
-            let hidden = grow(&mut s.e, n * b.fc1.d_out);
+            let hidden = grow(&mut s.e, hidden_len);
             gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
             for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(3 * d)).zip(y.chunks_exact(d)) {
                 let gate = &mi[2 * d..];
