@@ -15,7 +15,7 @@ use std::cell::{Cell, RefCell};
 use std::ops::Range;
 use std::sync::OnceLock;
 
-use crate::kernel::Start;
+use crate::kernel::{Start, check_operands};
 
 /// Number format of the dynamics' matrix products.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -133,12 +133,7 @@ pub fn matmul_part(
         w.n,
         w.k
     );
-    if let Start::Bias(b) = start {
-        assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
-    }
-    assert!(ldx >= kw && ldy >= n);
-    assert!(x.len() >= (rows - 1) * ldx + kw, "matmul: x too short");
-    assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
+    check_operands(x, rows, ldx, kw, y, ldy, &cols, start);
     ROWS.with_borrow_mut(|a| {
         // Rows padded to tiles of 16, k to steps of 32, both with zeros (so the weights of a
         // partial last step meet zeros).

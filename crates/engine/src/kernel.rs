@@ -61,12 +61,7 @@ pub fn matmul_part(
         w.n()
     );
     assert!(ks.end <= w.k(), "matmul: k range {ks:?} of {}", w.k());
-    if let Start::Bias(b) = start {
-        assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
-    }
-    assert!(ldx >= kw && ldy >= n);
-    assert!(x.len() >= (rows - 1) * ldx + kw, "matmul: x too short");
-    assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
+    check_operands(x, rows, ldx, kw, y, ldy, &cols, start);
     if kw == 0 {
         if let Start::Bias(b) = start {
             for r in 0..rows {
@@ -88,6 +83,29 @@ pub fn matmul_part(
 #[cfg(target_arch = "x86_64")]
 fn has_avx512() -> bool {
     std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+}
+
+/// The bounds every part product checks before its unchecked kernel: the bias covers the
+/// columns, and `rows` rows of `kw` inputs in `x` and of `cols.len()` outputs in `y` exist at
+/// their strides. `rows` is at least 1.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_operands(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    kw: usize,
+    y: &[f32],
+    ldy: usize,
+    cols: &Range<usize>,
+    start: Start,
+) {
+    let n = cols.len();
+    if let Start::Bias(b) = start {
+        assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
+    }
+    assert!(ldx >= kw && ldy >= n);
+    assert!(x.len() >= (rows - 1) * ldx + kw, "matmul: x too short");
+    assert!(y.len() >= (rows - 1) * ldy + n, "matmul: y too short");
 }
 
 /// The same product without SIMD intrinsics (any CPU; also the kernel's test reference for the
