@@ -12,6 +12,10 @@
 //!   every token's position changes and the whole window is recomputed;
 //! - in the last layer only the last token's output is read, so the other tokens stop after
 //!   their keys/values.
+//!
+//! The attention sublayer runs a group of heads at a time (keys/values written straight into
+//! the cache, queries, attention, that group's share of the output projection), so no whole
+//! `[rows, 3 x 1024]` projection passes through L2 beside the streaming weights.
 
 use fastlewm_model::WorldModel;
 use fastlewm_model::lewm::{ConditionalBlock, LewmDynamics};
@@ -21,7 +25,8 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::gemm::{ROW_TILE, gelu_mlp, linear, linear_part};
+use crate::kernel::Start;
 use crate::norm::{layer_norm, modulated_row};
 use crate::scratch::{Scratch, grow};
 use crate::weights::{Affine, Dense, ProjectorWeights, param};
@@ -32,14 +37,34 @@ const ADALN_EPS: f32 = 1e-6;
 const NORM_EPS: f64 = 1e-5;
 
 pub struct ConditionalBlockWeights {
-    /// attn_norm's affine folded in; output [q | k | v].
-    pub qkv: Dense,
+    /// The qkv projection with attn_norm's affine folded in, split: the queries `[D, inner]`,
+    /// and keys/values `[D, 2 inner]` with their columns regrouped by head group,
+    /// `[k_g0 | v_g0 | k_g1 | v_g1 | ...]`, the key/value cache's row layout.
+    pub q: Dense,
+    pub kv: Dense,
     pub out: Dense,
     /// mlp_norm's affine folded in.
     pub fc1: Dense,
     pub fc2: Dense,
     pub heads: usize,
     pub head_dim: usize,
+    /// Heads per group x head_dim: the width of one group's q, k, v and context.
+    pub group: usize,
+}
+
+/// Most columns of one head group: its q, k, v and context slices for 150-450 rows and its
+/// weight slices stay in L2 together.
+const GROUP_WIDTH: usize = 256;
+
+/// How many groups the attention's heads run in: the fewest whose width fits GROUP_WIDTH,
+/// divides the heads evenly and keeps each group's columns on the kernels' 32-column
+/// boundaries; else one group of all heads.
+pub fn head_groups(heads: usize, head_dim: usize) -> usize {
+    let per_group = (1..=heads)
+        .rev()
+        .find(|&g| heads.is_multiple_of(g) && g * head_dim <= GROUP_WIDTH && (g * head_dim).is_multiple_of(32))
+        .unwrap_or(heads);
+    heads / per_group
 }
 
 impl ConditionalBlockWeights {
@@ -47,9 +72,17 @@ impl ConditionalBlockWeights {
         let attn_norm = Affine::from_layer_norm(name, &b.attn_norm, NORM_EPS)?;
         let mlp_norm = Affine::from_layer_norm(name, &b.mlp_norm, NORM_EPS)?;
         let qkv = Dense::from_linear(name, &b.attn.qkv)?.after_affine(&attn_norm);
+        let inner = qkv.d_out / 3;
+        let head_dim = inner / heads;
+        let group = inner / head_groups(heads, head_dim);
+        let kv_cols: Vec<usize> = (0..inner / group)
+            .flat_map(|g| (0..2).flat_map(move |part| (0..group).map(move |j| (1 + part) * inner + g * group + j)))
+            .collect();
         Ok(Self {
-            head_dim: qkv.d_out / 3 / heads,
-            qkv,
+            head_dim,
+            group,
+            q: qkv.columns(&(0..inner).collect::<Vec<_>>()),
+            kv: qkv.columns(&kv_cols),
             out: Dense::from_linear(name, &b.attn.out)?,
             fc1: Dense::from_linear(name, &b.mlp.fc1)?.after_affine(&mlp_norm),
             fc2: Dense::from_linear(name, &b.mlp.fc2)?,
@@ -134,8 +167,9 @@ impl LewmWeights {
         let kv_at = |l: usize, cand: usize, p: usize| ((l * c + cand) * hist + p) * kv_row;
         let x = grow(&mut s.a, c * hist * d);
         let u = grow(&mut s.b, c * hist * d);
-        let qkv = grow(&mut s.c, c * hist * 3 * inner_max);
-        let ctx = grow(&mut s.d, c * hist * inner_max);
+        let group_max = self.blocks.iter().map(|b| b.group).max().unwrap_or(0);
+        let qs = grow(&mut s.c, c * hist * group_max);
+        let ctx = grow(&mut s.d, c * hist * group_max);
         let y = grow(&mut s.f, c * hist * d);
 
         let mut prev_start = usize::MAX;
@@ -175,7 +209,7 @@ impl LewmWeights {
             for (l, b) in self.blocks.iter().enumerate() {
                 let inner = b.inner();
                 let m_at = |cand: usize, p: usize| &mods[((cand * m + start + p) * depth + l) * mod_w..][..mod_w];
-                // Attention sublayer: modulate(LN x) -> attn_norm (in qkv) -> qkv.
+                // Attention sublayer: modulate(LN x) -> attn_norm (folded into q, kv) -> attention.
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
                     let mo = m_at(cand, p);
@@ -188,34 +222,48 @@ impl LewmWeights {
                     );
                 }
                 layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
-                linear(u, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
-                for r in 0..rows {
-                    let (cand, p) = row_pos(r, compact);
-                    let at = kv_at(l, cand, p);
-                    kv[at..at + 2 * inner].copy_from_slice(&qkv[r * 3 * inner + inner..(r + 1) * 3 * inner]);
-                }
-                // The last layer only feeds the last token onward.
-                let mut q_row: fn(usize, usize) -> usize = |r, _| r;
-                if l + 1 == depth && nn > 1 {
+                // Every row's keys/values go to the cache, where each candidate's new rows sit
+                // at one stride (one new token, or the whole window once it slides).
+                let kv_rows = rows;
+                let (kv0, kv_stride) = if nn == 1 {
+                    (kv_at(l, 0, first_new), hist * kv_row)
+                } else {
+                    debug_assert!(first_new == 0 && nn == hist);
+                    (kv_at(l, 0, 0), kv_row)
+                };
+                // The last layer only feeds the last token onward: its other rows stop after
+                // their keys/values (their queries are row nn - 1 of each candidate in u).
+                let (q_ld, q_off) = if l + 1 == depth && nn > 1 {
                     for cand in 0..c {
                         x.copy_within((cand * nn + nn - 1) * d..(cand * nn + nn) * d, cand * d);
                     }
                     rows = c;
                     compact = true;
-                    q_row = |cand, nn| cand * nn + nn - 1;
-                }
-                for r in 0..rows {
-                    let (cand, p) = row_pos(r, compact);
-                    let qr = q_row(r, nn);
-                    let q = &qkv[qr * 3 * inner..qr * 3 * inner + inner];
+                    (nn * d, (nn - 1) * d)
+                } else {
+                    (d, 0)
+                };
+                // A group of heads at a time: its keys/values, queries, attention and share of
+                // the output projection (summed into y), so each group's slices stay in cache.
+                let gw = b.group;
+                for g in 0..inner / gw {
+                    let (kc, qc) = (2 * g * gw..2 * (g + 1) * gw, g * gw..(g + 1) * gw);
+                    let kv_out = &mut kv[kv0 + 2 * g * gw..];
+                    linear_part(u, kv_rows, d, &b.kv, kc, 0..d, Start::Bias(&b.kv.b), kv_out, kv_stride);
+                    linear_part(&u[q_off..], rows, q_ld, &b.q, qc.clone(), 0..d, Start::Bias(&b.q.b), qs, gw);
                     let kv_ref: &[f32] = kv;
-                    let key = |j: usize| -> (&[f32], &[f32]) {
-                        let at = kv_at(l, cand, j);
-                        (&kv_ref[at..at + inner], &kv_ref[at + inner..at + 2 * inner])
-                    };
-                    attend_one(q, b.heads, b.head_dim, p + 1, key, &mut ctx[r * inner..(r + 1) * inner]);
+                    for r in 0..rows {
+                        let (cand, p) = row_pos(r, compact);
+                        let key = |j: usize| -> (&[f32], &[f32]) {
+                            let at = kv_at(l, cand, j) + 2 * g * gw;
+                            (&kv_ref[at..at + gw], &kv_ref[at + gw..at + 2 * gw])
+                        };
+                        let q = &qs[r * gw..(r + 1) * gw];
+                        attend_one(q, gw / b.head_dim, b.head_dim, p + 1, key, &mut ctx[r * gw..(r + 1) * gw]);
+                    }
+                    let start = if g == 0 { Start::Bias(&b.out.b) } else { Start::Add };
+                    linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, y, d);
                 }
-                linear(ctx, rows, inner, &b.out, y, d, Parallelism::None);
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
                     let gate = &m_at(cand, p)[2 * d..3 * d];

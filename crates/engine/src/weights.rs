@@ -150,6 +150,16 @@ impl Dense {
         let b = layers.iter().flat_map(|l| l.b.iter().copied()).collect();
         Dense::new(w, b, d_in, d_out)
     }
+
+    /// The output columns `cols`, in that order, as a layer of their own (a product's outputs
+    /// regrouped, or split between two products).
+    pub fn columns(&self, cols: &[usize]) -> Dense {
+        assert!(cols.iter().all(|&j| j < self.d_out));
+        let w = (0..self.d_in)
+            .flat_map(|i| cols.iter().map(move |&j| self.w[i * self.d_out + j]))
+            .collect();
+        Dense::new(w, cols.iter().map(|&j| self.b[j]).collect(), self.d_in, cols.len())
+    }
 }
 
 /// A LayerNorm's affine part (gamma, beta) and epsilon.

@@ -117,7 +117,11 @@ const TOL: f32 = 1e-4;
 
 /// encode, then predict with a shared anchor (H = 5) and per-candidate anchors (H = 5 and 3).
 fn check(kind: ModelKind, variant: Variant, seed: u64) {
-    let config = small_config(kind, variant);
+    check_config(small_config(kind, variant), seed);
+}
+
+fn check_config(config: ModelConfig, seed: u64) {
+    let (kind, variant) = (config.kind, config.variant);
     let (model, device) = random_model(&config, seed);
     let engine = Engine::from_model(&model).unwrap();
     let (d, s) = (config.latent_dim, config.encoder.image_size);
@@ -217,6 +221,18 @@ fn fast_lewm_without_state_token_matches_burn() {
 #[test]
 fn lewm_matches_burn() {
     check(ModelKind::Lewm, Variant::Full, 14);
+}
+
+/// 16 heads of 32: the engine's LeWM attention runs in two groups of 8 heads (keys/values
+/// regrouped in the cache, the output projection summed over groups).
+#[test]
+fn lewm_in_head_groups_matches_burn() {
+    let mut config = small_config(ModelKind::Lewm, Variant::Full);
+    config.lewm.heads = 16;
+    config.lewm.head_dim = 32;
+    let engine_groups = fastlewm_engine::lewm::head_groups(16, 32);
+    assert_eq!(engine_groups, 2);
+    check_config(config, 16);
 }
 
 #[test]
