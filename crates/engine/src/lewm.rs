@@ -250,7 +250,17 @@ impl LewmWeights {
                     let (kc, qc) = (2 * g * gw..2 * (g + 1) * gw, g * gw..(g + 1) * gw);
                     let kv_out = &mut kv[kv0 + 2 * g * gw..];
                     linear_part(u, kv_rows, d, &b.kv, kc, 0..d, Start::Bias(&b.kv.b), kv_out, kv_stride);
-                    linear_part(&u[q_off..], rows, q_ld, &b.q, qc.clone(), 0..d, Start::Bias(&b.q.b), qs, gw);
+                    linear_part(
+                        &u[q_off..],
+                        rows,
+                        q_ld,
+                        &b.q,
+                        qc.clone(),
+                        0..d,
+                        Start::Bias(&b.q.b),
+                        qs,
+                        gw,
+                    );
                     let kv_ref: &[f32] = kv;
                     for r in 0..rows {
                         let (cand, p) = row_pos(r, compact);
@@ -259,7 +269,14 @@ impl LewmWeights {
                             (&kv_ref[at..at + gw], &kv_ref[at + gw..at + 2 * gw])
                         };
                         let q = &qs[r * gw..(r + 1) * gw];
-                        attend_one(q, gw / b.head_dim, b.head_dim, p + 1, key, &mut ctx[r * gw..(r + 1) * gw]);
+                        attend_one(
+                            q,
+                            gw / b.head_dim,
+                            b.head_dim,
+                            p + 1,
+                            key,
+                            &mut ctx[r * gw..(r + 1) * gw],
+                        );
                     }
                     let start = if g == 0 { Start::Bias(&b.out.b) } else { Start::Add };
                     linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, y, d);
