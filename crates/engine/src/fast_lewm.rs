@@ -210,13 +210,13 @@ impl FastLewmWeights {
         // last layer feeds only the prefix norm, so past its keys/values it runs on the wanted
         // prefixes alone (the planner's terminal cost: one token in five).
         let w = outputs.len();
-        let all: Vec<usize> = (0..h).collect();
+        let all: [usize; MAX_KEYS] = std::array::from_fn(|i| i);
         let width = self.state_kv_len();
         let mut off = 0;
         let mut rows = c * h;
         for (l, b) in self.prefix.iter().enumerate() {
             let last = l + 1 == self.prefix.len();
-            let queries: &[usize] = if last { outputs } else { &all };
+            let queries: &[usize] = if last { outputs } else { &all[..h] };
             let inner = b.inner();
             let normed = grow(&mut s.b, rows * d);
             layer_norm(x, d, b.eps, normed);

@@ -80,38 +80,34 @@ pub fn silu(x: f32) -> f32 {
     x / (1.0 + exp(-x))
 }
 
-/// GELU in place over a slice.
-pub fn gelu_slice(xs: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if wide::available() {
-        // SAFETY: the CPU has AVX-512F and DQ.
-        unsafe { wide::gelu(xs) };
-        return;
-    }
-    xs.iter_mut().for_each(|v| *v = gelu(*v));
+/// A slice version of a scalar activation: the AVX-512 code in `wide` where the CPU has it.
+macro_rules! slice_fn {
+    ($(#[$doc:meta])* $name:ident, $wide:ident, $scalar:ident) => {
+        $(#[$doc])*
+        pub fn $name(xs: &mut [f32]) {
+            #[cfg(target_arch = "x86_64")]
+            if wide::available() {
+                // SAFETY: the CPU has AVX-512F and DQ.
+                unsafe { wide::$wide(xs) };
+                return;
+            }
+            xs.iter_mut().for_each(|v| *v = $scalar(*v));
+        }
+    };
 }
 
-/// e^x in place over a slice (attention's softmax weights).
-pub fn exp_slice(xs: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if wide::available() {
-        // SAFETY: the CPU has AVX-512F and DQ.
-        unsafe { wide::exp_all(xs) };
-        return;
-    }
-    xs.iter_mut().for_each(|v| *v = exp(*v));
-}
-
-/// SiLU in place over a slice.
-pub fn silu_slice(xs: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if wide::available() {
-        // SAFETY: the CPU has AVX-512F and DQ.
-        unsafe { wide::silu(xs) };
-        return;
-    }
-    xs.iter_mut().for_each(|v| *v = silu(*v));
-}
+slice_fn!(
+    /// GELU in place over a slice.
+    gelu_slice, gelu, gelu
+);
+slice_fn!(
+    /// e^x in place over a slice (attention's softmax weights).
+    exp_slice, exp_all, exp
+);
+slice_fn!(
+    /// SiLU in place over a slice.
+    silu_slice, silu, silu
+);
 
 /// The slice versions written with AVX-512 intrinsics: the same formulas as the scalar ones,
 /// but the divisions become a reciprocal estimate refined by one Newton step (relative error
