@@ -9,7 +9,9 @@
 //! `y`. While one panel block computes, the next is prefetched into L2 a slice per row tile: the
 //! dynamics' weights come from L3 (a plan cycles through ~30 MiB of them), and without it the
 //! first tile of every block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s
-//! on one core). Edge columns are masked, edge rows use a narrower tile of the same kernel.
+//! on one core). The slice is spread through the tile's k-loop, a line every few steps: issued
+//! as a burst it stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s, 95% of a
+//! core's peak). Edge columns are masked, edge rows use a narrower tile of the same kernel.
 
 use std::ops::Range;
 
@@ -197,13 +199,19 @@ mod avx512 {
                 let lines = next.map_or(0, |b| b.len() / 16);
                 let per_tile = lines.div_ceil(tiles);
                 for (ti, t0) in (0..rows).step_by(MR).enumerate() {
-                    if let Some(nb) = next {
-                        let first = (ti * per_tile).min(lines);
-                        for line in first..((ti + 1) * per_tile).min(lines) {
-                            // SAFETY: line * 16 < nb.len(); a prefetch never faults anyway.
-                            unsafe { _mm_prefetch::<_MM_HINT_T1>(nb.as_ptr().add(line * 16).cast()) };
+                    // This tile's slice of the next block, issued through its k-loop (a burst
+                    // of ~40 prefetches at the tile's start stalled on the fill buffers).
+                    let pf = match next {
+                        Some(nb) => {
+                            let first = (ti * per_tile).min(lines);
+                            // SAFETY: first * 16 <= nb.len().
+                            (
+                                unsafe { nb.as_ptr().add(first * 16) },
+                                ((ti + 1) * per_tile).min(lines) - first,
+                            )
                         }
-                    }
+                        None => (std::ptr::null(), 0),
+                    };
                     let (a, lda) = (x[t0 * ldx + k0 - ks.start..].as_ptr(), ldx);
                     // SAFETY: rows t0..t0 + r of y exist (checked by the caller) and columns
                     // c0 - cols.start + width <= cols.len() <= ldy; the mask keeps every access
@@ -213,18 +221,18 @@ mod avx512 {
                     // floats; see above for c.
                     unsafe {
                         match MR.min(rows - t0) {
-                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, mask),
-                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, mask),
-                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, mask),
-                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, mask),
-                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, mask),
-                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, mask),
-                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, mask),
-                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, mask),
-                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, mask),
-                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, mask),
-                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, mask),
-                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, mask),
+                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, mask, pf),
                         }
                     }
                 }
@@ -236,7 +244,8 @@ mod avx512 {
     ///
     /// # Safety
     /// AVX-512F and FMA present; `a` holds `R` rows of `kc` floats at stride `lda`, `b` `kc * NR`; `c` rows
-    /// `0..R` at stride `ldc` are valid for the columns set in `mask`, as is `init`.
+    /// `0..R` at stride `ldc` are valid for the columns set in `mask`, as is `init`. `prefetch`:
+    /// (first line, lines) of 16 floats to fetch into L2 on the way.
     #[target_feature(enable = "avx512f,fma")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
@@ -249,7 +258,12 @@ mod avx512 {
         ldc: usize,
         init: Option<*const f32>,
         mask: u32,
+        prefetch: (*const f32, usize),
     ) {
+        let (pf, lines) = prefetch;
+        // One line every `every` k-steps; what does not fit (lines > kc) goes after the loop.
+        let every = (kc / lines.max(1)).max(1);
+        let (mut issued, mut due) = (0, 0);
         let (lo, hi) = (mask as u16, (mask >> 16) as u16);
         let mut acc0 = [_mm512_setzero_ps(); R];
         let mut acc1 = [_mm512_setzero_ps(); R];
@@ -271,6 +285,12 @@ mod avx512 {
             },
         }
         for kk in 0..kc {
+            if kk == due && issued < lines {
+                // SAFETY: issued < lines; a prefetch never faults anyway.
+                unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(issued * 16).cast()) };
+                issued += 1;
+                due += every;
+            }
             unsafe {
                 let b0 = _mm512_loadu_ps(b.add(kk * NR));
                 let b1 = _mm512_loadu_ps(b.add(kk * NR + 16));
@@ -280,6 +300,10 @@ mod avx512 {
                     acc1[i] = _mm512_fmadd_ps(av, b1, acc1[i]);
                 }
             }
+        }
+        for line in issued..lines {
+            // SAFETY: as above.
+            unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(line * 16).cast()) };
         }
         for i in 0..R {
             unsafe {
