@@ -1,6 +1,7 @@
 //! GFLOP/s of the packed-weight kernel against the `gemm` crate (the engine's previous path,
 //! which packs the weights on every call) and the bf16 AMX kernel, on the dynamics' product
-//! shapes, one thread, interleaved, best of many repeats, weights cycled through copies so they
+//! shapes, one thread, interleaved, best of many repeats (and our kernel's median: on a shared
+//! host the two part when a neighbour takes the core), weights cycled through copies so they
 //! come from L3 as in a plan.
 //!
 //! `cargo run --release -p fastlewm-engine --example kernel_bench -- [repeats]`
@@ -45,13 +46,20 @@ fn gemm_crate(x: &[f32], rows: usize, k: usize, w: &[f32], n: usize, b: &[f32], 
 const COPIES: usize = 8;
 
 /// The fastest repeat: on a shared machine the least disturbed one.
-fn best(v: Vec<f64>) -> f64 {
-    v.into_iter().fold(f64::INFINITY, f64::min)
+fn best(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 fn main() {
     let repeats: usize = std::env::args().nth(1).map_or(200, |s| s.parse().unwrap());
-    // (rows, k, n): predictor fc1 / fc2, modulation fc1 / fc2, prefix qkv, a 64-row MLP tile.
+    // (rows, k, n): 64-row predictor fc1 / fc2, modulation fc1 / fc2, prefix qkv and out
+    // projection, and the blocked MLP's two part products at a task's 150 predictor rows.
     let shapes = [
         (64, 192, 2048),
         (64, 2048, 192),
@@ -59,6 +67,8 @@ fn main() {
         (64, 768, 576),
         (110, 192, 576),
         (110, 768, 192),
+        (150, 192, 256),
+        (150, 256, 192),
     ];
     let mut total = (0.0, 0.0, 0.0);
     for (rows, k, n) in shapes {
@@ -88,12 +98,13 @@ fn main() {
             theirs.push(t.elapsed().as_secs_f64());
         }
         let flop = 2.0 * (rows * k * n) as f64;
-        let (o, g, a) = (best(ours), best(theirs), best(amx_t));
+        let (o, g, a) = (best(&ours), best(&theirs), best(&amx_t));
         total = (total.0 + flop, total.1 + o, total.2 + g);
         println!(
-            "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s, gemm crate {:6.1} GFLOP/s ({:.2}x), \
-             bf16 AMX {:6.1} GFLOP/s",
+            "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s (median {:5.1}), gemm crate {:6.1} GFLOP/s \
+             ({:.2}x), bf16 AMX {:6.1} GFLOP/s",
             flop / o / 1e9,
+            flop / median(&ours) / 1e9,
             flop / g / 1e9,
             g / o,
             flop / a / 1e9

@@ -6,7 +6,7 @@ use gemm::Parallelism;
 
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::linear;
+use crate::gemm::mlp;
 use crate::weights::Dense;
 
 pub struct ActionWeights {
@@ -30,20 +30,19 @@ impl ActionWeights {
     }
 
     /// `rows` blocks -> `rows` action tokens in `out` (`[rows, D]`); `hidden` is scratch of
-    /// `rows * hidden`.
+    /// `rows * hidden`. Blocked by hidden units like every MLP here: the first product's 10 inputs
+    /// make it store-bound, and its whole `[rows, hidden]` output left L1 before SiLU read it.
     pub fn embed(&self, blocks: &[f32], rows: usize, hidden: &mut [f32], out: &mut [f32]) {
-        let h = self.first.d_out;
-        let hidden = &mut hidden[..rows * h];
-        linear(
+        let hidden = &mut hidden[..rows * self.first.d_out];
+        mlp(
             blocks,
             rows,
-            self.block_dim(),
             &self.first,
+            silu_slice,
+            &self.fc2,
             hidden,
-            h,
+            out,
             Parallelism::None,
         );
-        silu_slice(hidden);
-        linear(hidden, rows, h, &self.fc2, out, self.fc2.d_out, Parallelism::None);
     }
 }

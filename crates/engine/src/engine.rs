@@ -12,15 +12,21 @@ use rayon::prelude::*;
 use crate::bf16::{Precision, with_precision};
 use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
+use crate::gemm::tiles_of;
 use crate::lewm::LewmWeights;
 use crate::predictor;
-use crate::scratch::{ScratchPool, grow};
+use crate::scratch::{Scratch, ScratchPool, grow};
 use crate::vit::VitWeights;
 
-/// Candidates per Fast-LeWM prefix-encoder task: enough rows (x H) for efficient GEMMs, few
-/// enough that a chunk's activations stay in cache, and a multiple of tasks per thread for
-/// balance. (Its predictor runs on the whole call: `predictor`.)
+/// Candidates per Fast-LeWM prefix-encoder chunk: enough rows (x H) for efficient GEMMs, few
+/// enough that a chunk's activations stay in cache.
 const PREFIX_CHUNK: usize = 48;
+/// Candidates per Fast-LeWM task (its prefix chunks, then the predictor on all its rows): one
+/// task per thread at 300 candidates, so each predictor weight matrix passes 150 rows under the
+/// planner's terminal cost, and no thread waits for the other between the prefix encoder and
+/// the predictor (measured 1-3% faster than the two as separate parallel phases; 75-candidate
+/// tasks, which the threads could balance, were 2-3% slower: `crates/engine/src/predictor.rs`).
+const FAST_PIECE: usize = 150;
 /// Candidates per LeWM task: most rollout steps pass one new token per candidate through each
 /// weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of predictor
 /// weights come from L3 per FLOP; one chunk per thread measured 192 -> 205 GFLOP/s median over
@@ -179,7 +185,7 @@ impl Engine {
         let w = outputs.len();
         let threads = rayon::current_num_threads().max(1);
         let target = match &self.dynamics {
-            DynamicsWeights::FastLewm(_) => PREFIX_CHUNK,
+            DynamicsWeights::FastLewm(_) => FAST_PIECE,
             DynamicsWeights::Lewm(_) => LEWM_CHUNK,
         };
         let tasks = threads * batch.div_ceil(threads * target);
@@ -236,32 +242,69 @@ impl Engine {
                 };
                 let mut prefixes = self.prefixes.lock().unwrap_or_else(|e| e.into_inner());
                 let prefixes = grow(&mut prefixes, batch * w * d);
-                prefixes.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, p)| {
-                    let (c, zc, bc) = split(i, p.len());
-                    let mut s = self.pool.take();
-                    with_precision(self.precision, || match &cache {
-                        Some(kv) => fast.prefix_chunk(kv, true, bc, c, m, outputs, p, &mut s),
-                        None => {
-                            let mut kv = std::mem::take(&mut s.kv);
-                            if fast.state.is_some() {
-                                kv.resize(c * fast.state_kv_len(), 0.0);
-                                fast.state_kv(zc, c, &mut s, &mut kv[..c * fast.state_kv_len()]);
-                            }
-                            fast.prefix_chunk(&kv, false, bc, c, m, outputs, p, &mut s);
-                            s.kv = kv;
-                        }
+                out.par_chunks_mut(chunk * w * d)
+                    .zip(prefixes.par_chunks_mut(chunk * w * d))
+                    .enumerate()
+                    .for_each(|(i, (o, p))| {
+                        let (c, zc, bc) = split(i, o.len());
+                        let mut s = self.pool.take();
+                        with_precision(self.precision, || {
+                            self.fast_task(fast, cache.as_deref(), zc, shared, bc, c, m, outputs, p, o, &mut s)
+                        });
+                        self.pool.put(s);
                     });
-                    self.pool.put(s);
-                });
-                // The residual stream starts at each row's anchor.
-                for (r, zr) in out.chunks_exact_mut(d).enumerate() {
-                    let cand = r / w;
-                    zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
-                }
-                let rows = batch * w;
-                predictor::run(&fast.predictor, d, prefixes, out, rows, &self.pool, self.precision);
             }
         }
+    }
+
+    /// One Fast-LeWM task, end to end: `c` candidates' prefixes in chunks of PREFIX_CHUNK,
+    /// then the predictor on all of their rows. `cache`: the shared anchor's state-token
+    /// keys/values (else they are computed per chunk from `z`, one anchor per candidate, or the
+    /// one shared row). `prefixes` and `out` are the task's `[c, outputs.len(), D]`.
+    #[allow(clippy::too_many_arguments)]
+    fn fast_task(
+        &self,
+        fast: &FastLewmWeights,
+        cache: Option<&[f32]>,
+        z: &[f32],
+        shared: bool,
+        blocks: &[f32],
+        c: usize,
+        m: usize,
+        outputs: &[usize],
+        prefixes: &mut [f32],
+        out: &mut [f32],
+        s: &mut Scratch,
+    ) {
+        let d = self.config.latent_dim;
+        let (w, mb) = (outputs.len(), self.config.action_block_dim());
+        for (start, n) in tiles_of(c, PREFIX_CHUNK) {
+            let bc = &blocks[start * m * mb..(start + n) * m * mb];
+            let pc = &mut prefixes[start * w * d..(start + n) * w * d];
+            match cache {
+                Some(kv) => fast.prefix_chunk(kv, true, bc, n, m, outputs, pc, s),
+                None => {
+                    let mut kv = std::mem::take(&mut s.kv);
+                    if fast.state.is_some() {
+                        let zc = if shared {
+                            &z[..d]
+                        } else {
+                            &z[start * d..(start + n) * d]
+                        };
+                        kv.resize(n * fast.state_kv_len(), 0.0);
+                        fast.state_kv(zc, n, s, &mut kv[..n * fast.state_kv_len()]);
+                    }
+                    fast.prefix_chunk(&kv, false, bc, n, m, outputs, pc, s);
+                    s.kv = kv;
+                }
+            }
+        }
+        // The residual stream starts at each row's anchor.
+        for (r, zr) in out.chunks_exact_mut(d).enumerate() {
+            let cand = r / w;
+            zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
+        }
+        predictor::run(&fast.predictor, d, prefixes, out, s);
     }
 }
 

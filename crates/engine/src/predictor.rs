@@ -1,54 +1,29 @@
-//! Fast-LeWM's parallel predictor (SPEC §2.4) over every wanted prefix of one predict call, the
-//! rows split into one contiguous share per thread.
+//! Fast-LeWM's parallel predictor (SPEC §2.4) over the wanted prefixes of one task's candidates
+//! (the engine runs one task per thread at the planner's 300 candidates).
 //!
-//! Why not inside each candidate chunk, with the prefix encoder: the predictor's ~33 MiB of
+//! Why the rows of a whole task and not those of one prefix chunk: the predictor's ~33 MiB of
 //! weights are the largest stream a plan reads from L3, and under the planner's terminal cost a
-//! chunk holds one row per candidate (75 rows: `kernel_bench` 127-139 GFLOP/s per core, against
-//! ~145 at 150 rows and 147-155 at 300). One share per thread reads every weight matrix once per
-//! thread and call with the most rows a thread can have. (Splitting each MLP by hidden units
-//! over the threads instead, so the whole population shares one pass, measured no faster: its
-//! partial sums and modulations cross between the cores' caches, and it synchronises the
-//! threads at every block.)
+//! chunk holds one row per candidate (38 rows); each weight matrix should pass as many rows as a
+//! thread has. (Splitting each MLP by hidden units over the threads instead, so the whole
+//! population shares one pass, measured no faster: its partial sums and modulations cross
+//! between the cores' caches, and it synchronises the threads at every block.)
 
 use gemm::Parallelism;
-use rayon::prelude::*;
 
-use crate::bf16::{Precision, with_precision};
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::silu_slice;
 use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
 use crate::norm::modulated_row;
-use crate::scratch::{Scratch, ScratchPool, grow};
+use crate::scratch::{Scratch, grow};
 
 /// Epsilon of the predictor's parameter-free LayerNorm.
 const ADALN_EPS: f32 = 1e-6;
 
-/// The predictor on `rows` rows: `prefixes` `[rows, D]` are the prefix encoder's outputs in the
-/// form the modulation heads read (normed, SiLU'd); `z` `[rows, D]` is the residual stream,
-/// each row's anchor latent on entry and its predicted latent on return.
-pub fn run(
-    blocks: &[ModulatedBlockWeights],
-    d: usize,
-    prefixes: &[f32],
-    z: &mut [f32],
-    rows: usize,
-    pool: &ScratchPool,
-    precision: Precision,
-) {
-    let share = rows.div_ceil(rayon::current_num_threads().max(1)).max(1);
-    z[..rows * d]
-        .par_chunks_mut(share * d)
-        .zip(prefixes[..rows * d].par_chunks(share * d))
-        .for_each(|(zs, ps)| {
-            let mut s = pool.take();
-            with_precision(precision, || run_share(blocks, d, ps, zs, &mut s));
-            pool.put(s);
-        });
-}
-
-/// One thread's rows, block by block in row tiles (modulation head, LN + modulate, MLP, gated
-/// residual) that stay in cache.
-fn run_share(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut [f32], s: &mut Scratch) {
+/// The predictor on one task's rows: `prefixes` `[rows, D]` are the prefix encoder's outputs in
+/// the form the modulation heads read (normed, SiLU'd); `z` `[rows, D]` is the residual stream,
+/// each row's anchor latent on entry and its predicted latent on return. Block by block in row
+/// tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
+pub fn run(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut [f32], s: &mut Scratch) {
     let rows = z.len() / d;
     for b in blocks {
         let hidden_len = ROW_TILE * b.fc1.d_out.max(b.mod_fc1.d_out);

@@ -148,7 +148,9 @@ fn check_config(config: ModelConfig, seed: u64) {
         "{kind:?}/{variant:?} encode: rel diff {diff:e} (scale {scale})"
     );
 
-    let batch = 37;
+    // Two tasks of 51 and 50 candidates, each over two Fast-LeWM prefix chunks (48 at most):
+    // every offset into the anchors and blocks is exercised.
+    let batch = 101;
     let nblocks_list: &[usize] = if variant == Variant::LongAction { &[5] } else { &[5, 3] };
     for &nblocks in nblocks_list {
         let blocks = normal(batch * nblocks * bd, seed + nblocks as u64);
