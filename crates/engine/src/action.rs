@@ -5,7 +5,7 @@ use fastlewm_model::action::ActionEmbedder;
 use gemm::Parallelism;
 
 use crate::error::EngineError;
-use crate::gelu::silu_slice;
+use crate::gelu::Activation;
 use crate::gemm::mlp;
 use crate::weights::Dense;
 
@@ -38,7 +38,7 @@ impl ActionWeights {
             blocks,
             rows,
             &self.first,
-            silu_slice,
+            Activation::Silu,
             &self.fc2,
             hidden,
             out,

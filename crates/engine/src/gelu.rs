@@ -109,13 +109,40 @@ slice_fn!(
     silu_slice, silu, silu
 );
 
+/// An activation a product can apply to its outputs as it stores them (`kernel::matmul_act`),
+/// or over a slice afterwards.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    Gelu,
+    Silu,
+}
+
+impl Activation {
+    /// In place over a slice.
+    pub fn slice(self, xs: &mut [f32]) {
+        match self {
+            Self::Gelu => gelu_slice(xs),
+            Self::Silu => silu_slice(xs),
+        }
+    }
+
+    /// Over `rows` rows of `n` values at stride `ld`.
+    pub fn rows(self, y: &mut [f32], rows: usize, n: usize, ld: usize) {
+        if n == ld {
+            self.slice(&mut y[..rows * n]);
+        } else {
+            (0..rows).for_each(|r| self.slice(&mut y[r * ld..r * ld + n]));
+        }
+    }
+}
+
 /// The slice versions written with AVX-512 intrinsics: the same formulas as the scalar ones,
 /// but the divisions become a reciprocal estimate refined by one Newton step (relative error
 /// ~1e-8; `vdivps` alone cost more than the rest of GELU) and `2^n` is `vscalefps`. The
 /// auto-vectorised scalar code ran ~60 instructions per 16 lanes, reloading its constants;
 /// this is ~25, and GELU was 5% of a plan.
 #[cfg(target_arch = "x86_64")]
-mod wide {
+pub(crate) mod wide {
     use std::arch::x86_64::*;
 
     pub fn available() -> bool {
@@ -151,7 +178,7 @@ mod wide {
     /// GELU of 16 lanes, as [`super::gelu`].
     #[target_feature(enable = "avx512f,avx512dq")]
     #[inline]
-    fn gelu16(x: __m512) -> __m512 {
+    pub(crate) fn gelu16(x: __m512) -> __m512 {
         let sign = _mm512_set1_ps(-0.0);
         let xs = _mm512_mul_ps(x, _mm512_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
         let a = _mm512_andnot_ps(sign, xs);
@@ -170,7 +197,7 @@ mod wide {
     /// SiLU of 16 lanes, as [`super::silu`].
     #[target_feature(enable = "avx512f,avx512dq")]
     #[inline]
-    fn silu16(x: __m512) -> __m512 {
+    pub(crate) fn silu16(x: __m512) -> __m512 {
         let e = exp(_mm512_sub_ps(_mm512_setzero_ps(), x));
         _mm512_mul_ps(x, recip(_mm512_add_ps(e, _mm512_set1_ps(1.0))))
     }

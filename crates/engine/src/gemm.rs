@@ -8,9 +8,9 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 use crate::bf16::{self, Precision};
-use crate::kernel::{MR, Start, matmul_bias, matmul_part};
+use crate::kernel::{MR, Start, matmul_act, matmul_bias};
 
-use crate::gelu::gelu_slice;
+use crate::gelu::Activation;
 use crate::weights::Dense;
 
 /// Rows of the MLP's hidden layer kept live at once (192 x 2048 floats = 1.5 MiB, in the 2 MiB
@@ -46,8 +46,8 @@ pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], 
 }
 
 /// [`linear`] restricted to `layer`'s output columns `cols` and inputs `ks` (`x` starting at
-/// input `ks.start`), on this thread, in the thread's precision
-/// ([`crate::kernel::matmul_part`]).
+/// input `ks.start`), then `act` on the outputs, on this thread, in the thread's precision
+/// ([`crate::kernel::matmul_act`]; the bf16 product applies `act` in a pass after).
 #[allow(clippy::too_many_arguments)]
 pub fn linear_part(
     x: &[f32],
@@ -57,13 +57,18 @@ pub fn linear_part(
     cols: Range<usize>,
     ks: Range<usize>,
     start: Start,
+    act: Option<Activation>,
     y: &mut [f32],
     ldy: usize,
 ) {
     if bf16::current() == Precision::Bf16 && bf16::amx_available() {
+        let n = cols.len();
         bf16::matmul_part(x, rows, ldx, layer.packed_bf16(), cols, ks, start, y, ldy);
+        if let Some(act) = act {
+            act.rows(y, rows, n, ldy);
+        }
     } else {
-        matmul_part(x, rows, ldx, layer.packed(), cols, ks, start, y, ldy);
+        matmul_act(x, rows, ldx, layer.packed(), cols, ks, start, act, y, ldy);
     }
 }
 
@@ -116,7 +121,7 @@ pub fn product(
 
 /// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows ([`mlp`] with GELU).
 pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], par: Parallelism) {
-    mlp(x, rows, fc1, gelu_slice, fc2, hidden, y, par);
+    mlp(x, rows, fc1, Activation::Gelu, fc2, hidden, y, par);
 }
 
 /// Hidden units per step of a blocked MLP: fc1's columns and fc2's matching rows (256 x 192
@@ -129,8 +134,8 @@ const MLP_TILE: usize = 384;
 /// `ROW_TILE * fc1.d_out`.
 ///
 /// On one thread (the dynamics) the hidden layer is never materialised whole: per row tile, a
-/// step of HIDDEN_STEP hidden units runs fc1 on those columns, the activation, and fc2 on the
-/// matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2 MiB)
+/// step of HIDDEN_STEP hidden units runs fc1 on those columns with the activation applied as
+/// they are stored, and fc2 on the matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2 MiB)
 /// next to the weights streaming through L2 evicted both; `kernel_bench` loses 13-15% on a
 /// product whose output is not in cache. With `par` (the encoder) rows are split over the
 /// threads per product, ROW_TILE rows at a time, the hidden layer whole.
@@ -139,7 +144,7 @@ pub fn mlp(
     x: &[f32],
     rows: usize,
     fc1: &Dense,
-    act: fn(&mut [f32]),
+    act: Activation,
     fc2: &Dense,
     hidden: &mut [f32],
     y: &mut [f32],
@@ -150,7 +155,7 @@ pub fn mlp(
         for (start, r) in row_tiles(rows) {
             let hid = &mut hidden[..r * h];
             linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
-            act(hid);
+            act.slice(hid);
             linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
         }
         return;
@@ -163,10 +168,9 @@ pub fn mlp(
             let hs = h0..(h0 + step).min(h);
             let w = hs.len();
             let hid = &mut hidden[..r * w];
-            linear_part(xt, r, d, fc1, hs.clone(), 0..d, Start::Bias(&fc1.b), hid, w);
-            act(hid);
+            linear_part(xt, r, d, fc1, hs.clone(), 0..d, Start::Bias(&fc1.b), Some(act), hid, w);
             let start = if h0 == 0 { Start::Bias(&fc2.b) } else { Start::Add };
-            linear_part(hid, r, w, fc2, 0..o, hs, start, yt, o);
+            linear_part(hid, r, w, fc2, 0..o, hs, start, None, yt, o);
         }
     }
 }

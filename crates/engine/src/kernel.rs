@@ -15,6 +15,7 @@
 
 use std::ops::Range;
 
+use crate::gelu::Activation;
 use crate::packed::{NR, PackedMatrix};
 
 /// Rows per register tile.
@@ -53,6 +54,25 @@ pub fn matmul_part(
     y: &mut [f32],
     ldy: usize,
 ) {
+    matmul_act(x, rows, ldx, w, cols, ks, start, None, y, ldy);
+}
+
+/// [`matmul_part`], then `act` on every output: applied to the accumulators before they are
+/// stored, so an MLP's hidden layer is written once, already activated (a separate pass read
+/// and wrote it again).
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_act(
+    x: &[f32],
+    rows: usize,
+    ldx: usize,
+    w: &PackedMatrix,
+    cols: Range<usize>,
+    ks: Range<usize>,
+    start: Start,
+    act: Option<Activation>,
+    y: &mut [f32],
+    ldy: usize,
+) {
     let (n, kw) = (cols.len(), ks.len());
     if rows == 0 || n == 0 {
         return;
@@ -70,21 +90,29 @@ pub fn matmul_part(
                 y[r * ldy..r * ldy + n].copy_from_slice(&b[cols.clone()]);
             }
         }
+        if let Some(act) = act {
+            act.rows(y, rows, n, ldy);
+        }
         return;
     }
     #[cfg(target_arch = "x86_64")]
     if has_avx512() {
-        // SAFETY: the CPU has AVX-512F and FMA; the asserts above bound every row and column
-        // the kernel reads from x or writes to y.
-        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, y, ldy) };
+        // SAFETY: the CPU has AVX-512F, DQ and FMA; the asserts above bound every row and
+        // column the kernel reads from x or writes to y.
+        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, act, y, ldy) };
         return;
     }
     portable(x, rows, ldx, w, cols, ks, start, y, ldy);
+    if let Some(act) = act {
+        act.rows(y, rows, n, ldy);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 fn has_avx512() -> bool {
-    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+    std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512dq")
+        && std::is_x86_feature_detected!("fma")
 }
 
 /// The bounds every part product checks before its unchecked kernel: the bias covers the
@@ -155,12 +183,13 @@ mod avx512 {
     use std::ops::Range;
 
     use super::{KC, MR, Start};
+    use crate::gelu::{Activation, wide};
     use crate::packed::{NR, PackedMatrix};
 
     /// # Safety
-    /// AVX-512F and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
-    /// [`super::matmul_part`].
-    #[target_feature(enable = "avx512f,fma")]
+    /// AVX-512F, DQ and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
+    /// [`super::matmul_act`].
+    #[target_feature(enable = "avx512f,avx512dq,fma")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn matmul(
         x: &[f32],
@@ -170,6 +199,7 @@ mod avx512 {
         cols: Range<usize>,
         ks: Range<usize>,
         start: Start,
+        act: Option<Activation>,
         y: &mut [f32],
         ldy: usize,
     ) {
@@ -187,6 +217,8 @@ mod avx512 {
                     (true, Start::Bias(bias)) => Some(bias[c0..].as_ptr()),
                     _ => None,
                 };
+                // The activation once the sums are complete: after the last k-block.
+                let act = if k0 + KC >= ks.end { act } else { None };
                 // The block the next pass needs: fetched into L2 a slice per row tile while
                 // this one computes (from L3 the first tile would otherwise wait on it).
                 let next = if p + 1 < p1 {
@@ -221,18 +253,18 @@ mod avx512 {
                     // floats; see above for c.
                     unsafe {
                         match MR.min(rows - t0) {
-                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, mask, pf),
-                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, mask, pf),
+                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, act, mask, pf),
+                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, act, mask, pf),
                         }
                     }
                 }
@@ -240,13 +272,14 @@ mod avx512 {
         }
     }
 
-    /// One `R x NR` tile: `c = init + a b` (`init` the bias row, or `c` itself when `None`).
+    /// One `R x NR` tile: `c = act(init + a b)` (`init` the bias row, or `c` itself when `None`;
+    /// no activation when `act` is `None`).
     ///
     /// # Safety
-    /// AVX-512F and FMA present; `a` holds `R` rows of `kc` floats at stride `lda`, `b` `kc * NR`; `c` rows
+    /// AVX-512F, DQ and FMA present; `a` holds `R` rows of `kc` floats at stride `lda`, `b` `kc * NR`; `c` rows
     /// `0..R` at stride `ldc` are valid for the columns set in `mask`, as is `init`. `prefetch`:
     /// (first line, lines) of 16 floats to fetch into L2 on the way.
-    #[target_feature(enable = "avx512f,fma")]
+    #[target_feature(enable = "avx512f,avx512dq,fma")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile<const R: usize>(
@@ -257,6 +290,7 @@ mod avx512 {
         c: *mut f32,
         ldc: usize,
         init: Option<*const f32>,
+        act: Option<Activation>,
         mask: u32,
         prefetch: (*const f32, usize),
     ) {
@@ -304,6 +338,15 @@ mod avx512 {
         for line in issued..lines {
             // SAFETY: as above.
             unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(line * 16).cast()) };
+        }
+        match act {
+            Some(Activation::Gelu) => {
+                (0..R).for_each(|i| (acc0[i], acc1[i]) = (wide::gelu16(acc0[i]), wide::gelu16(acc1[i])))
+            }
+            Some(Activation::Silu) => {
+                (0..R).for_each(|i| (acc0[i], acc1[i]) = (wide::silu16(acc0[i]), wide::silu16(acc1[i])))
+            }
+            None => {}
         }
         for i in 0..R {
             unsafe {
@@ -423,6 +466,44 @@ mod tests {
                     let e = 1e-5 * (k as f64).sqrt();
                     assert!((y[r * n + j] as f64 - want[r * n + j]).abs() <= e, "cols ({r}, {j})");
                     assert!((z[r * n + j] as f64 - want[r * n + j]).abs() <= e, "ks ({r}, {j})");
+                }
+            }
+        }
+    }
+
+    /// The fused activation equals the product followed by the slice activation, over k-blocks
+    /// (applied once, after the last), masked edge columns and edge row tiles.
+    #[test]
+    fn fused_activations_match_a_separate_pass() {
+        for (rows, k, n) in [(29, 300, 70), (12, 192, 32), (5, 10, 768)] {
+            let x = values(rows * k, 21);
+            let w = values(k * n, 23);
+            let b = values(n, 29);
+            let packed = PackedMatrix::new(&w, k, n);
+            for act in [Activation::Gelu, Activation::Silu] {
+                // Scaled up so GELU and SiLU see their curved range, not just near 0.
+                let x: Vec<f32> = x.iter().map(|v| 4.0 * v).collect();
+                let mut want = vec![0f32; rows * n];
+                matmul_bias(&x, rows, k, &packed, &b, &mut want, n);
+                act.slice(&mut want);
+                let mut got = vec![f32::NAN; rows * n];
+                matmul_act(
+                    &x,
+                    rows,
+                    k,
+                    &packed,
+                    0..n,
+                    0..k,
+                    Start::Bias(&b),
+                    Some(act),
+                    &mut got,
+                    n,
+                );
+                for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+                    assert!(
+                        (g - e).abs() <= 1e-5 * e.abs().max(1.0),
+                        "{act:?} [{rows}x{k}x{n}] {i}: {g} vs {e}"
+                    );
                 }
             }
         }

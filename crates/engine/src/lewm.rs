@@ -249,7 +249,18 @@ impl LewmWeights {
                 for g in 0..inner / gw {
                     let (kc, qc) = (2 * g * gw..2 * (g + 1) * gw, g * gw..(g + 1) * gw);
                     let kv_out = &mut kv[kv0 + 2 * g * gw..];
-                    linear_part(u, kv_rows, d, &b.kv, kc, 0..d, Start::Bias(&b.kv.b), kv_out, kv_stride);
+                    linear_part(
+                        u,
+                        kv_rows,
+                        d,
+                        &b.kv,
+                        kc,
+                        0..d,
+                        Start::Bias(&b.kv.b),
+                        None,
+                        kv_out,
+                        kv_stride,
+                    );
                     linear_part(
                         &u[q_off..],
                         rows,
@@ -258,6 +269,7 @@ impl LewmWeights {
                         qc.clone(),
                         0..d,
                         Start::Bias(&b.q.b),
+                        None,
                         qs,
                         gw,
                     );
@@ -279,7 +291,7 @@ impl LewmWeights {
                         );
                     }
                     let start = if g == 0 { Start::Bias(&b.out.b) } else { Start::Add };
-                    linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, y, d);
+                    linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, None, y, d);
                 }
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);

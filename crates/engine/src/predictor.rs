@@ -11,7 +11,7 @@
 use gemm::Parallelism;
 
 use crate::fast_lewm::ModulatedBlockWeights;
-use crate::gelu::silu_slice;
+use crate::gelu::Activation;
 use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
 use crate::norm::modulated_row;
 use crate::scratch::{Scratch, grow};
@@ -31,7 +31,16 @@ pub fn run(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut
             let m = grow(&mut s.d, n * 3 * d);
             let hidden = grow(&mut s.e, hidden_len);
             let p = &prefixes[start * d..(start + n) * d];
-            mlp(p, n, &b.mod_fc1, silu_slice, &b.mod_fc2, hidden, m, Parallelism::None);
+            mlp(
+                p,
+                n,
+                &b.mod_fc1,
+                Activation::Silu,
+                &b.mod_fc2,
+                hidden,
+                m,
+                Parallelism::None,
+            );
             let zt = &mut z[start * d..(start + n) * d];
             let u = grow(&mut s.g, n * d);
             for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(3 * d)).zip(u.chunks_exact_mut(d)) {
