@@ -15,7 +15,7 @@ use crate::fast_lewm::FastLewmWeights;
 use crate::gemm::tiles_of;
 use crate::lewm::LewmWeights;
 use crate::predictor;
-use crate::scratch::{Scratch, ScratchPool, grow};
+use crate::scratch::{Buf, Scratch, ScratchPool, grow};
 use crate::vit::VitWeights;
 
 /// Candidates per Fast-LeWM prefix-encoder chunk: enough rows (x H) for efficient GEMMs, few
@@ -53,7 +53,7 @@ pub struct Engine {
     pool: ScratchPool,
     state_cache: Mutex<StateCache>,
     /// Fast-LeWM's prefix-encoder outputs for every wanted prefix of a call, kept for the next.
-    prefixes: Mutex<Vec<f32>>,
+    prefixes: Mutex<Buf>,
     /// Number format of the dynamics' products (the encoder always runs fp32).
     precision: Precision,
 }
@@ -72,7 +72,7 @@ impl Engine {
             dynamics,
             pool: ScratchPool::default(),
             state_cache: Mutex::new(StateCache::default()),
-            prefixes: Mutex::new(Vec::new()),
+            prefixes: Mutex::new(Buf::default()),
             precision: Precision::F32,
         })
     }
@@ -285,16 +285,19 @@ impl Engine {
                 Some(kv) => fast.prefix_chunk(kv, true, bc, n, m, outputs, pc, s),
                 None => {
                     let mut kv = std::mem::take(&mut s.kv);
-                    if fast.state.is_some() {
+                    let rows: &[f32] = if fast.state.is_some() {
                         let zc = if shared {
                             &z[..d]
                         } else {
                             &z[start * d..(start + n) * d]
                         };
-                        kv.resize(n * fast.state_kv_len(), 0.0);
-                        fast.state_kv(zc, n, s, &mut kv[..n * fast.state_kv_len()]);
-                    }
-                    fast.prefix_chunk(&kv, false, bc, n, m, outputs, pc, s);
+                        let rows = grow(&mut kv, n * fast.state_kv_len());
+                        fast.state_kv(zc, n, s, rows);
+                        rows
+                    } else {
+                        &[]
+                    };
+                    fast.prefix_chunk(rows, false, bc, n, m, outputs, pc, s);
                     s.kv = kv;
                 }
             }

@@ -28,8 +28,13 @@ unsafe impl Sync for PageBuf {}
 impl PageBuf {
     /// `len` zeros; on huge pages when `len` floats are at least 1 MiB (Linux).
     pub fn zeroed(len: usize) -> Self {
+        Self::zeroed_from(len, MIN_HUGE_BYTES)
+    }
+
+    /// `len` zeros; on huge pages when they take at least `min_bytes` (Linux).
+    pub fn zeroed_from(len: usize, min_bytes: usize) -> Self {
         let bytes = len * size_of::<f32>();
-        if bytes >= MIN_HUGE_BYTES
+        if bytes >= min_bytes.max(MIN_HUGE_BYTES)
             && let Some(b) = Self::mapped(len)
         {
             return b;

@@ -3,29 +3,60 @@
 
 use std::sync::Mutex;
 
+use crate::pages::PageBuf;
+
+/// A growable buffer of floats; from HUGE_FROM on it lives on 2 MiB pages ([`PageBuf`]).
+/// LeWM's key/value cache (22 MiB per 150 candidates) and modulations (20 MiB) are read and
+/// written a row at a time across their whole span every rollout step: on 4 KiB pages nearly
+/// every such row was a TLB miss (`predict_time paper 6 lewm`: 1.57 -> 1.41 s, medians of 10
+/// interleaved runs).
+#[derive(Default)]
+pub struct Buf(Option<PageBuf>);
+
+/// Smaller buffers stay on the heap: the hidden-layer tiles (~1.5 MiB) measured ~3% slower on
+/// a 2 MiB-aligned start, which shares its cache sets with the start of every weight matrix.
+const HUGE_FROM: usize = 4 << 20;
+
+impl Buf {
+    pub fn len(&self) -> usize {
+        self.0.as_ref().map_or(0, |b| b.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// Named growable buffers; `grow` hands out a slice of the asked length, reallocating only
 /// when a larger call than any before comes in.
 #[derive(Default)]
 pub struct Scratch {
-    pub a: Vec<f32>,
-    pub b: Vec<f32>,
-    pub c: Vec<f32>,
-    pub d: Vec<f32>,
-    pub e: Vec<f32>,
-    pub f: Vec<f32>,
-    pub g: Vec<f32>,
-    pub h: Vec<f32>,
-    pub kv: Vec<f32>,
+    pub a: Buf,
+    pub b: Buf,
+    pub c: Buf,
+    pub d: Buf,
+    pub e: Buf,
+    pub f: Buf,
+    pub g: Buf,
+    pub h: Buf,
+    pub kv: Buf,
     /// Every latent of a LeWM chunk when the caller wants only some of them.
-    pub full: Vec<f32>,
+    pub full: Buf,
 }
 
-/// `buf[..len]`, grown (zero-filled) if shorter.
-pub fn grow(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
+/// `buf[..len]`, grown if shorter (what it held is kept; the new part is zero).
+pub fn grow(buf: &mut Buf, len: usize) -> &mut [f32] {
     if buf.len() < len {
-        buf.resize(len, 0.0);
+        let mut bigger = PageBuf::zeroed_from(len, HUGE_FROM);
+        if let Some(old) = &buf.0 {
+            bigger[..old.len()].copy_from_slice(old);
+        }
+        buf.0 = Some(bigger);
     }
-    &mut buf[..len]
+    match &mut buf.0 {
+        Some(b) => &mut b[..len],
+        None => &mut [],
+    }
 }
 
 /// A stack of scratch sets shared by the workers.
@@ -43,5 +74,24 @@ impl ScratchPool {
         if let Ok(mut v) = self.free.lock() {
             v.push(s);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grow_keeps_contents_and_zeroes_the_new_part() {
+        let mut b = Buf::default();
+        assert!(grow(&mut b, 0).is_empty());
+        grow(&mut b, 3).copy_from_slice(&[1.0, 2.0, 3.0]);
+        // Past HUGE_FROM: a new mapping on huge pages, the old values copied over.
+        let big = grow(&mut b, 1_200_000);
+        assert_eq!(&big[..4], &[1.0, 2.0, 3.0, 0.0]);
+        assert!(big[3..].iter().all(|&v| v == 0.0));
+        // Shorter asks reuse the buffer.
+        assert_eq!(grow(&mut b, 2), &[1.0, 2.0]);
+        assert_eq!(b.len(), 1_200_000);
     }
 }
