@@ -7,6 +7,10 @@ torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the
 `predict_terminal` calls, as in the Rust planner: the cost reads the terminal latent only, so
 Fast-LeWM's parallel predictor runs on the last prefix (the Rust engine does the same).
 
+`fastlewm bench plan --compare-torch` starts this script with THP_MEM_ALLOC_ENABLE=1 (PyTorch's
+CPU allocator then advises transparent huge pages for buffers of 2 MiB and more, as the Rust
+engine does for its weights); set it yourself for standalone runs.
+
 Two modes:
   standalone  python cem_bench.py --config lewm.json --config fast.json --repeats 3
               times every (model, engine) pair, interleaved, and prints one JSON summary.

@@ -137,9 +137,14 @@ pub struct ScriptWorker {
 }
 
 impl ScriptWorker {
-    /// Starts `python script args..` and returns it with its ready line.
+    /// Starts `python script args..` and returns it with its ready line. PyTorch's allocator
+    /// puts buffers of 2 MiB and more on transparent huge pages when `THP_MEM_ALLOC_ENABLE` is
+    /// set: our engine keeps its weights and large buffers on them, so torch gets them too
+    /// (torch eager per iteration, medians of 12 interleaved runs each: LeWM 491 -> 474 ms,
+    /// Fast-LeWM 58.5 -> 57.8 ms).
     pub fn start(python: &Path, script: &Path, args: &[std::ffi::OsString]) -> anyhow::Result<(Self, String)> {
         let mut child = Command::new(python)
+            .env("THP_MEM_ALLOC_ENABLE", "1")
             .arg(script)
             .args(args)
             .stdin(Stdio::piped())
