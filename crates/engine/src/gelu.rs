@@ -109,7 +109,7 @@ slice_fn!(
     silu_slice, silu, silu
 );
 
-/// An activation a product can apply to its outputs as it stores them (`kernel::matmul_act`),
+/// An activation a product can apply to its outputs as it stores them (`kernel::matmul_part`),
 /// or over a slice afterwards.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Activation {

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 use crate::bf16::{self, Precision};
-use crate::kernel::{MR, Start, matmul_act, matmul_bias};
+use crate::kernel::{MR, Start, matmul_bias, matmul_part};
 
 use crate::gelu::Activation;
 use crate::weights::Dense;
@@ -47,7 +47,7 @@ pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], 
 
 /// [`linear`] restricted to `layer`'s output columns `cols` and inputs `ks` (`x` starting at
 /// input `ks.start`), then `act` on the outputs, on this thread, in the thread's precision
-/// ([`crate::kernel::matmul_act`]; the bf16 product applies `act` in a pass after).
+/// ([`crate::kernel::matmul_part`]; the bf16 product applies `act` in a pass after).
 #[allow(clippy::too_many_arguments)]
 pub fn linear_part(
     x: &[f32],
@@ -68,7 +68,7 @@ pub fn linear_part(
             act.rows(y, rows, n, ldy);
         }
     } else {
-        matmul_act(x, rows, ldx, layer.packed(), cols, ks, start, act, y, ldy);
+        matmul_part(x, rows, ldx, layer.packed(), cols, ks, start, act, y, ldy);
     }
 }
 

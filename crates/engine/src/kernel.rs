@@ -35,33 +35,17 @@ pub enum Start<'a> {
 /// `y[r, j] = bias[j] + sum_k x[r * ldx + k] W[k, j]` for `rows` rows, `y` row `r` at `r * ldy`.
 pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
     assert_eq!(bias.len(), w.n(), "matmul: bias width");
-    matmul_part(x, rows, ldx, w, 0..w.n(), 0..w.k(), Start::Bias(bias), y, ldy);
+    matmul_part(x, rows, ldx, w, 0..w.n(), 0..w.k(), Start::Bias(bias), None, y, ldy);
 }
 
-/// The product restricted to columns `cols` and inner indices `ks` of `W`:
-/// `y[r, j - cols.start] (start) + sum_{k in ks} x[r * ldx + k - ks.start] W[k, j]`. An MLP
-/// blocked by hidden units runs its first product on a range of columns and its second on the
-/// matching range of k. `cols` starts on a panel boundary and ends on one or at `W`'s width.
+/// The product restricted to columns `cols` and inner indices `ks` of `W`, then `act` on every
+/// output: `y[r, j - cols.start] = act((start) + sum_{k in ks} x[r * ldx + k - ks.start] W[k, j])`.
+/// An MLP blocked by hidden units runs its first product on a range of columns and its second
+/// on the matching range of k. `cols` starts on a panel boundary and ends on one or at `W`'s
+/// width. `act` is applied to the accumulators before they are stored, so an MLP's hidden
+/// layer is written once, already activated (a separate pass read and wrote it again).
 #[allow(clippy::too_many_arguments)]
 pub fn matmul_part(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    w: &PackedMatrix,
-    cols: Range<usize>,
-    ks: Range<usize>,
-    start: Start,
-    y: &mut [f32],
-    ldy: usize,
-) {
-    matmul_act(x, rows, ldx, w, cols, ks, start, None, y, ldy);
-}
-
-/// [`matmul_part`], then `act` on every output: applied to the accumulators before they are
-/// stored, so an MLP's hidden layer is written once, already activated (a separate pass read
-/// and wrote it again).
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_act(
     x: &[f32],
     rows: usize,
     ldx: usize,
@@ -188,7 +172,7 @@ mod avx512 {
 
     /// # Safety
     /// AVX-512F, DQ and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
-    /// [`super::matmul_act`].
+    /// [`super::matmul_part`].
     #[target_feature(enable = "avx512f,avx512dq,fma")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn matmul(
@@ -448,7 +432,7 @@ mod tests {
         for simd in [true, false] {
             let run = |x: &[f32], cols: Range<usize>, ks: Range<usize>, start: Start, y: &mut [f32], ldy: usize| {
                 if simd {
-                    matmul_part(x, rows, k, &packed, cols, ks, start, y, ldy)
+                    matmul_part(x, rows, k, &packed, cols, ks, start, None, y, ldy)
                 } else {
                     portable(x, rows, k, &packed, cols, ks, start, y, ldy)
                 }
@@ -487,7 +471,7 @@ mod tests {
                 matmul_bias(&x, rows, k, &packed, &b, &mut want, n);
                 act.slice(&mut want);
                 let mut got = vec![f32::NAN; rows * n];
-                matmul_act(
+                matmul_part(
                     &x,
                     rows,
                     k,
