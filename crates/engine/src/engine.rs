@@ -25,7 +25,7 @@ const PREFIX_CHUNK: usize = 48;
 /// task per thread at 300 candidates, so each predictor weight matrix passes 150 rows under the
 /// planner's terminal cost, and no thread waits for the other between the prefix encoder and
 /// the predictor (measured 1-3% faster than the two as separate parallel phases; 75-candidate
-/// tasks, which the threads could balance, were 2-3% slower: `crates/engine/src/predictor.rs`).
+/// tasks, which the threads could balance, were 2-3% slower: docs/bench-torch.md, session 4).
 const FAST_PIECE: usize = 150;
 /// Candidates per LeWM task: most rollout steps pass one new token per candidate through each
 /// weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of predictor
