@@ -1,13 +1,14 @@
 //! The engine: weights taken once from a trained burn `WorldModel`, and the two planner verbs.
-//! `predict` splits the candidates into chunks, one rayon task each; every task runs the whole
-//! dynamics for its chunk with its own reused scratch, so the threads never wait on each other
-//! inside a call.
+//! `predict` gives each pool thread one share of the candidates (sized to the threads' recent
+//! speeds: `schedule`); every thread runs the whole dynamics for its share with its own reused
+//! scratch, so the threads never wait on each other inside a call.
 
+use std::ops::Range;
 use std::sync::Mutex;
+use std::time::Instant;
 
 use fastlewm_model::{Dynamics, ModelConfig, ModelKind, Variant, WorldModel};
 use fastlewm_plan::PlanningModel;
-use rayon::prelude::*;
 
 use crate::bf16::{Precision, with_precision};
 use crate::error::EngineError;
@@ -15,23 +16,20 @@ use crate::fast_lewm::FastLewmWeights;
 use crate::gemm::tiles_of;
 use crate::lewm::LewmWeights;
 use crate::predictor;
+use crate::schedule::{Balance, on_each_thread, split_rows};
 use crate::scratch::{Buf, Scratch, ScratchPool, grow};
 use crate::vit::VitWeights;
 
 /// Candidates per Fast-LeWM prefix-encoder chunk: enough rows (x H) for efficient GEMMs, few
 /// enough that a chunk's activations stay in cache.
 const PREFIX_CHUNK: usize = 48;
-/// Candidates per Fast-LeWM task (its prefix chunks, then the predictor on all its rows): one
-/// task per thread at 300 candidates, so each predictor weight matrix passes 150 rows under the
-/// planner's terminal cost, and no thread waits for the other between the prefix encoder and
-/// the predictor (measured 1-3% faster than the two as separate parallel phases; 75-candidate
-/// tasks, which the threads could balance, were 2-3% slower: docs/bench-torch.md, session 4).
-const FAST_PIECE: usize = 150;
-/// Candidates per LeWM task: most rollout steps pass one new token per candidate through each
-/// weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of predictor
-/// weights come from L3 per FLOP; one chunk per thread measured 192 -> 205 GFLOP/s median over
-/// 38-candidate chunks (`predict_time paper 5 lewm`, 5 interleaved pairs).
-const LEWM_CHUNK: usize = 150;
+/// Most candidates per LeWM chunk: most rollout steps pass one new token per candidate through
+/// each weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of
+/// predictor weights come from L3 per FLOP (one 150-candidate chunk per thread measured 192 ->
+/// 205 GFLOP/s median over 38-candidate chunks, `predict_time paper 5 lewm`, 5 interleaved
+/// pairs). The cap holds a chunk's key/value cache (~150 KiB per candidate) near 40 MiB, and
+/// is above any share of the planner's 300 candidates, so a share is one chunk.
+const LEWM_CHUNK: usize = 256;
 
 enum DynamicsWeights {
     Lewm(LewmWeights),
@@ -56,6 +54,8 @@ pub struct Engine {
     prefixes: Mutex<Buf>,
     /// Number format of the dynamics' products (the encoder always runs fp32).
     precision: Precision,
+    /// Each thread's recent speed, for the next call's shares.
+    balance: Balance,
 }
 
 impl Engine {
@@ -74,6 +74,7 @@ impl Engine {
             state_cache: Mutex::new(StateCache::default()),
             prefixes: Mutex::new(Buf::default()),
             precision: Precision::F32,
+            balance: Default::default(),
         })
     }
 
@@ -178,49 +179,41 @@ impl Engine {
     }
 
     /// The dynamics of [`Self::predict_outputs`] after its checks: `m` model blocks per
-    /// candidate, `out` `[batch, outputs.len(), D]`.
+    /// candidate, `out` `[batch, outputs.len(), D]`, one share of the candidates per thread.
     fn dynamics_into(&self, z: &[f32], blocks: &[f32], batch: usize, m: usize, outputs: &[usize], out: &mut [f32]) {
         let d = self.config.latent_dim;
         let mb = self.config.action_block_dim();
         let w = outputs.len();
-        let threads = rayon::current_num_threads().max(1);
-        let target = match &self.dynamics {
-            DynamicsWeights::FastLewm(_) => FAST_PIECE,
-            DynamicsWeights::Lewm(_) => LEWM_CHUNK,
-        };
-        let tasks = threads * batch.div_ceil(threads * target);
-        let chunk = batch.div_ceil(tasks);
+        let shares = self.balance.shares(batch, rayon::current_num_threads());
+        let outs = split_rows(out, &shares, w * d);
         let shared = z.len() == d && batch > 1 || batch == 1;
-        // Task i's candidates: their count, their anchor rows (one shared row when z is
-        // broadcast) and their action blocks.
-        let split = |i: usize, out_len: usize| {
-            let c = out_len / (w * d);
-            let zc = if shared {
-                &z[..d]
-            } else {
-                &z[i * chunk * d..(i * chunk + c) * d]
-            };
-            (c, zc, &blocks[i * chunk * m * mb..(i * chunk + c) * m * mb])
-        };
+        // The anchor rows of candidates `r` (one shared row when z is broadcast).
+        let anchors = |r: &Range<usize>| if shared { &z[..d] } else { &z[r.start * d..r.end * d] };
+        let blocks_of = |r: &Range<usize>| &blocks[r.start * m * mb..r.end * m * mb];
         match &self.dynamics {
             DynamicsWeights::Lewm(lewm) => {
-                out.par_chunks_mut(chunk * w * d).enumerate().for_each(|(i, o)| {
-                    let (c, zc, bc) = split(i, o.len());
+                let items = shares.into_iter().zip(outs).collect();
+                self.balanced(items, |share, out| {
                     let mut s = self.pool.take();
-                    if w == m {
-                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, o, &mut s));
-                    } else {
-                        // The rollout needs every step; keep the wanted ones.
-                        let mut full = std::mem::take(&mut s.full);
-                        let all = grow(&mut full, c * m * d);
-                        with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, all, &mut s));
-                        for cand in 0..c {
-                            for (j, &k) in outputs.iter().enumerate() {
-                                o[(cand * w + j) * d..(cand * w + j + 1) * d]
-                                    .copy_from_slice(&all[(cand * m + k) * d..(cand * m + k + 1) * d]);
+                    for (start, c) in tiles_of(share.len(), LEWM_CHUNK) {
+                        let r = share.start + start..share.start + start + c;
+                        let o = &mut out[start * w * d..(start + c) * w * d];
+                        let (zc, bc) = (anchors(&r), blocks_of(&r));
+                        if w == m {
+                            with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, o, &mut s));
+                        } else {
+                            // The rollout needs every step; keep the wanted ones.
+                            let mut full = std::mem::take(&mut s.full);
+                            let all = grow(&mut full, c * m * d);
+                            with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, all, &mut s));
+                            for cand in 0..c {
+                                for (j, &k) in outputs.iter().enumerate() {
+                                    o[(cand * w + j) * d..(cand * w + j + 1) * d]
+                                        .copy_from_slice(&all[(cand * m + k) * d..(cand * m + k + 1) * d]);
+                                }
                             }
+                            s.full = full;
                         }
-                        s.full = full;
                     }
                     self.pool.put(s);
                 });
@@ -241,20 +234,41 @@ impl Engine {
                     None
                 };
                 let mut prefixes = self.prefixes.lock().unwrap_or_else(|e| e.into_inner());
-                let prefixes = grow(&mut prefixes, batch * w * d);
-                out.par_chunks_mut(chunk * w * d)
-                    .zip(prefixes.par_chunks_mut(chunk * w * d))
-                    .enumerate()
-                    .for_each(|(i, (o, p))| {
-                        let (c, zc, bc) = split(i, o.len());
-                        let mut s = self.pool.take();
-                        with_precision(self.precision, || {
-                            self.fast_task(fast, cache.as_deref(), zc, shared, bc, c, m, outputs, p, o, &mut s)
-                        });
-                        self.pool.put(s);
+                let prefixes = split_rows(grow(&mut prefixes, batch * w * d), &shares, w * d);
+                let items = shares.into_iter().zip(outs.into_iter().zip(prefixes)).collect();
+                self.balanced(items, |r, (o, p)| {
+                    let mut s = self.pool.take();
+                    with_precision(self.precision, || {
+                        let (zc, bc) = (anchors(&r), blocks_of(&r));
+                        self.fast_task(
+                            fast,
+                            cache.as_deref(),
+                            zc,
+                            shared,
+                            bc,
+                            r.len(),
+                            m,
+                            outputs,
+                            p,
+                            o,
+                            &mut s,
+                        )
                     });
+                    self.pool.put(s);
+                });
             }
         }
+    }
+
+    /// Runs `f` on each thread's share of the candidates, and records how fast each went.
+    fn balanced<T: Send>(&self, items: Vec<(Range<usize>, T)>, f: impl Fn(Range<usize>, T) + Sync) {
+        on_each_thread(items, |thread, (share, item)| {
+            let (t0, n) = (Instant::now(), share.len());
+            if n > 0 {
+                f(share, item);
+                self.balance.record(thread, n, t0.elapsed().as_secs_f64());
+            }
+        });
     }
 
     /// One Fast-LeWM task, end to end: `c` candidates' prefixes in chunks of PREFIX_CHUNK,

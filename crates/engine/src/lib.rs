@@ -5,7 +5,8 @@
 //! Reading order: `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
 //! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
-//! `fast_lewm` -> `predictor` -> `lewm` -> `engine` (the planner interface) -> `flops` and `timing`.
+//! `fast_lewm` -> `predictor` -> `lewm` -> `schedule` (the threads' shares) -> `engine` (the planner
+//! interface) -> `flops` and `timing`.
 
 pub mod action;
 pub mod attention;
@@ -23,6 +24,7 @@ pub mod packed;
 mod pages;
 pub mod predictor;
 pub mod random;
+pub mod schedule;
 pub mod scratch;
 pub mod timing;
 pub mod transformer;

@@ -1,5 +1,5 @@
 //! Fast-LeWM's parallel predictor (SPEC §2.4) over the wanted prefixes of one task's candidates
-//! (the engine runs one task per thread at the planner's 300 candidates).
+//! (the engine runs one share of the candidates per thread).
 //!
 //! Why the rows of a whole task and not those of one prefix chunk: the predictor's ~33 MiB of
 //! weights are the largest stream a plan reads from L3, and under the planner's terminal cost a

@@ -262,6 +262,28 @@ fn shared_and_repeated_anchors_agree() {
 }
 
 #[test]
+fn thread_counts_give_the_same_latents() {
+    // Each pool thread runs one share of the candidates: 1, 2 and 3 threads cut 61 candidates
+    // at different places (and into shares of different sizes), which must not change a bit.
+    for kind in [ModelKind::FastLewm, ModelKind::Lewm] {
+        let config = small_config(kind, Variant::Full);
+        let (model, _) = random_model(&config, 22);
+        let engine = Engine::from_model(&model).unwrap();
+        let (d, bd, batch) = (config.latent_dim, 10, 61);
+        let blocks = normal(batch * 5 * bd, 4);
+        let z = normal(batch * d, 5);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| engine.predict(&z, &blocks, batch, 5).unwrap())
+        };
+        let one = run(1);
+        for threads in [2, 3] {
+            assert!(run(threads) == one, "{kind:?}: {threads} threads differ from 1");
+        }
+    }
+}
+
+#[test]
 fn bad_shapes_are_errors() {
     let config = small_config(ModelKind::Lewm, Variant::Full);
     let (model, _) = random_model(&config, 31);
