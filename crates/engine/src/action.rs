@@ -2,7 +2,6 @@
 //! The first two linears have nothing between them, so they are merged into one.
 
 use fastlewm_model::action::ActionEmbedder;
-use gemm::Parallelism;
 
 use crate::error::EngineError;
 use crate::gelu::Activation;
@@ -34,15 +33,6 @@ impl ActionWeights {
     /// make it store-bound, and its whole `[rows, hidden]` output left L1 before SiLU read it.
     pub fn embed(&self, blocks: &[f32], rows: usize, hidden: &mut [f32], out: &mut [f32]) {
         let hidden = &mut hidden[..rows * self.first.d_out];
-        mlp(
-            blocks,
-            rows,
-            &self.first,
-            Activation::Silu,
-            &self.fc2,
-            hidden,
-            out,
-            Parallelism::None,
-        );
+        mlp(blocks, rows, &self.first, Activation::Silu, &self.fc2, hidden, out);
     }
 }

@@ -2,6 +2,8 @@
 //! (at most history or H + 1), so they use a direct loop over the keys of one query; the ViT
 //! attends over all patches of a frame and goes through GEMM per head.
 
+use std::ops::Range;
+
 use crate::gemm::product;
 
 /// Most keys one dynamics query may see.
@@ -106,34 +108,61 @@ fn attend_one_body<'a>(
     }
 }
 
-/// Full (non-causal) attention of `t` tokens whose q, k, v sit side by side in `qkv` rows of
-/// width `3 * inner`; writes `ctx` rows of width `inner`. `scores` is scratch of `t * t`.
-pub fn attend_all(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
+/// Full (non-causal) attention of the tokens `queries` over all `t` tokens whose q, k, v sit
+/// side by side in `qkv` rows of width `3 * inner`; writes `ctx` rows (one per query) of width
+/// `inner`. `scores` is scratch of `queries.len() * t`.
+pub fn attend_all(
+    qkv: &[f32],
+    t: usize,
+    queries: Range<usize>,
+    heads: usize,
+    head_dim: usize,
+    scores: &mut [f32],
+    ctx: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has the features the function was compiled for.
-        unsafe { attend_all_fma(qkv, t, heads, head_dim, scores, ctx) };
+        unsafe { attend_all_fma(qkv, t, queries, heads, head_dim, scores, ctx) };
         return;
     }
-    attend_all_body(qkv, t, heads, head_dim, scores, ctx);
+    attend_all_body(qkv, t, queries, heads, head_dim, scores, ctx);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-fn attend_all_fma(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
-    attend_all_body(qkv, t, heads, head_dim, scores, ctx);
+fn attend_all_fma(
+    qkv: &[f32],
+    t: usize,
+    queries: Range<usize>,
+    heads: usize,
+    head_dim: usize,
+    scores: &mut [f32],
+    ctx: &mut [f32],
+) {
+    attend_all_body(qkv, t, queries, heads, head_dim, scores, ctx);
 }
 
 #[inline(always)]
-fn attend_all_body(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores: &mut [f32], ctx: &mut [f32]) {
+fn attend_all_body(
+    qkv: &[f32],
+    t: usize,
+    queries: Range<usize>,
+    heads: usize,
+    head_dim: usize,
+    scores: &mut [f32],
+    ctx: &mut [f32],
+) {
     let inner = heads * head_dim;
     let ld = 3 * inner;
+    let nq = queries.len();
+    let q0 = queries.start * ld;
     let scale = 1.0 / (head_dim as f32).sqrt();
     for h in 0..heads {
         let (q, k, v) = (h * head_dim, inner + h * head_dim, 2 * inner + h * head_dim);
         // scores = Q_h K_h^T: K^T's row index is the feature (stride 1), its column the token.
-        product(t, t, head_dim, scores, t, &qkv[q..], ld, 1, &qkv[k..], 1, ld);
-        for row in scores[..t * t].chunks_exact_mut(t) {
+        product(nq, t, head_dim, scores, t, &qkv[q0 + q..], ld, 1, &qkv[k..], 1, ld);
+        for row in scores[..nq * t].chunks_exact_mut(t) {
             let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s * scale));
             // The exponentials in one pass (it vectorises), their sum in another.
             row.iter_mut().for_each(|s| *s = crate::gelu::exp(*s * scale - max));
@@ -141,7 +170,7 @@ fn attend_all_body(qkv: &[f32], t: usize, heads: usize, head_dim: usize, scores:
             row.iter_mut().for_each(|s| *s *= inv);
         }
         product(
-            t,
+            nq,
             head_dim,
             t,
             &mut ctx[h * head_dim..],

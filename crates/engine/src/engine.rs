@@ -113,10 +113,8 @@ impl Engine {
                 got: format!("{} bytes", frames.len()),
             });
         }
-        let mut scratch = self.pool.take();
-        let z = self.encoder.encode(frames, n, &mut scratch);
-        self.pool.put(scratch);
-        Ok(z)
+        // On a pool thread, as in `predict_outputs`.
+        Ok(rayon::scope(|_| self.encoder.encode(frames, n, &self.pool)))
     }
 
     /// Predicted latents `[batch, P, D]` from anchors `z` (`[1, D]` shared or `[batch, D]`) and

@@ -167,7 +167,7 @@ impl FastLewmWeights {
             linear(ctx, n, inner, &b.out, h, d, Parallelism::None);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
             layer_norm(x, d, b.eps, normed);
-            gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h, Parallelism::None);
+            gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
         }
     }
@@ -271,7 +271,7 @@ impl FastLewmWeights {
             linear(ctx, rows, inner, &b.out, hbuf, d, Parallelism::None);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
             layer_norm(x, d, b.eps, normed);
-            gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Parallelism::None);
+            gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
         // Normed and SiLU'd: the only form the modulation heads read.

@@ -120,8 +120,8 @@ pub fn product(
 }
 
 /// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows ([`mlp`] with GELU).
-pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], par: Parallelism) {
-    mlp(x, rows, fc1, Activation::Gelu, fc2, hidden, y, par);
+pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32]) {
+    mlp(x, rows, fc1, Activation::Gelu, fc2, hidden, y);
 }
 
 /// Hidden units per step of a blocked MLP: fc1's columns and fc2's matching rows (256 x 192
@@ -130,36 +130,16 @@ const HIDDEN_STEP: usize = 256;
 /// Most rows of one blocked-MLP tile (the slice is 384 x 256 floats, 384 KiB).
 const MLP_TILE: usize = 384;
 
-/// `y = act(x W1 + b1) W2 + b2` over `rows` contiguous rows. `hidden` is scratch of at least
-/// `ROW_TILE * fc1.d_out`.
+/// `y = act(x W1 + b1) W2 + b2` over `rows` contiguous rows, on this thread. `hidden` is
+/// scratch of at least `HIDDEN_STEP` floats (up to `MLP_TILE * HIDDEN_STEP` are used).
 ///
-/// On one thread (the dynamics) the hidden layer is never materialised whole: per row tile, a
-/// step of HIDDEN_STEP hidden units runs fc1 on those columns with the activation applied as
-/// they are stored, and fc2 on the matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2 MiB)
-/// next to the weights streaming through L2 evicted both; `kernel_bench` loses 13-15% on a
-/// product whose output is not in cache. With `par` (the encoder) rows are split over the
-/// threads per product, ROW_TILE rows at a time, the hidden layer whole.
-#[allow(clippy::too_many_arguments)]
-pub fn mlp(
-    x: &[f32],
-    rows: usize,
-    fc1: &Dense,
-    act: Activation,
-    fc2: &Dense,
-    hidden: &mut [f32],
-    y: &mut [f32],
-    par: Parallelism,
-) {
+/// The hidden layer is never materialised whole: per row tile, a step of HIDDEN_STEP hidden
+/// units runs fc1 on those columns with the activation applied as they are stored, and fc2 on
+/// the matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2
+/// MiB) next to the weights streaming through L2 evicted both; `kernel_bench` loses 13-15% on
+/// a product whose output is not in cache.
+pub fn mlp(x: &[f32], rows: usize, fc1: &Dense, act: Activation, fc2: &Dense, hidden: &mut [f32], y: &mut [f32]) {
     let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
-    if matches!(par, Parallelism::Rayon(n) if n > 1) {
-        for (start, r) in row_tiles(rows) {
-            let hid = &mut hidden[..r * h];
-            linear(&x[start * d..(start + r) * d], r, d, fc1, hid, h, par);
-            act.slice(hid);
-            linear(hid, r, h, fc2, &mut y[start * o..(start + r) * o], o, par);
-        }
-        return;
-    }
     let step = HIDDEN_STEP.min(h).max(1);
     let tile = MLP_TILE.min(hidden.len() / step).max(1);
     for (start, r) in tiles_of(rows, tile) {

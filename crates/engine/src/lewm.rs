@@ -313,7 +313,7 @@ impl LewmWeights {
                     );
                 }
                 layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
-                gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
+                gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y);
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
                     let gate = &m_at(cand, p)[5 * d..6 * d];
@@ -328,7 +328,7 @@ impl LewmWeights {
             debug_assert_eq!(rows_now, c);
             layer_norm(&x[..c * d], d, NORM_EPS as f32, &mut u[..c * d]);
             let p = &self.pred_proj;
-            gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y, Parallelism::None);
+            gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y);
             for cand in 0..c {
                 out[(cand * m + len - 1) * d..(cand * m + len) * d].copy_from_slice(&y[cand * d..(cand + 1) * d]);
             }

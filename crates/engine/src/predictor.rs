@@ -8,8 +8,6 @@
 //! population shares one pass, measured no faster: its partial sums and modulations cross
 //! between the cores' caches, and it synchronises the threads at every block.)
 
-use gemm::Parallelism;
-
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::Activation;
 use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
@@ -31,16 +29,7 @@ pub fn run(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut
             let m = grow(&mut s.d, n * 3 * d);
             let hidden = grow(&mut s.e, hidden_len);
             let p = &prefixes[start * d..(start + n) * d];
-            mlp(
-                p,
-                n,
-                &b.mod_fc1,
-                Activation::Silu,
-                &b.mod_fc2,
-                hidden,
-                m,
-                Parallelism::None,
-            );
+            mlp(p, n, &b.mod_fc1, Activation::Silu, &b.mod_fc2, hidden, m);
             let zt = &mut z[start * d..(start + n) * d];
             let u = grow(&mut s.g, n * d);
             for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(3 * d)).zip(u.chunks_exact_mut(d)) {
@@ -48,7 +37,7 @@ pub fn run(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut
             }
             let y = grow(&mut s.f, n * d);
             let hidden = grow(&mut s.e, hidden_len);
-            gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Parallelism::None);
+            gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y);
             for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(3 * d)).zip(y.chunks_exact(d)) {
                 let gate = &mi[2 * d..];
                 zi.iter_mut().zip(gate).zip(yi).for_each(|((z, g), y)| *z += g * y);

@@ -263,8 +263,8 @@ fn shared_and_repeated_anchors_agree() {
 
 #[test]
 fn thread_counts_give_the_same_latents() {
-    // Each pool thread runs one share of the candidates: 1, 2 and 3 threads cut 61 candidates
-    // at different places (and into shares of different sizes), which must not change a bit.
+    // Each pool thread runs one share of the candidates (of the frames' token rows): 1, 2 and
+    // 3 threads cut 61 candidates at different places, which must not change a bit.
     for kind in [ModelKind::FastLewm, ModelKind::Lewm] {
         let config = small_config(kind, Variant::Full);
         let (model, _) = random_model(&config, 22);
@@ -279,6 +279,21 @@ fn thread_counts_give_the_same_latents() {
         let one = run(1);
         for threads in [2, 3] {
             assert!(run(threads) == one, "{kind:?}: {threads} threads differ from 1");
+        }
+        // The encoder cuts the token rows of 3 frames (17 each) into shares that split frames.
+        let s = config.encoder.image_size;
+        let frames: Vec<u8> = (0..3 * s * s * 3).map(|i| (i * 7919 % 251) as u8).collect();
+        let encode = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| engine.encode(&frames, 3).unwrap())
+        };
+        let one = encode(1);
+        for threads in [2, 4] {
+            let (diff, _) = rel_diff(&encode(threads), &one);
+            assert!(
+                diff < 1e-6,
+                "{kind:?} encode: {threads} threads differ from 1 by {diff:e}"
+            );
         }
     }
 }
