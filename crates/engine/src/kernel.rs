@@ -1,17 +1,23 @@
 //! The fp32 matrix product `y = x W + b` against a [`PackedMatrix`], with an AVX-512 register
-//! tile of `MR x NR` (12 x 32: 24 accumulators) and a portable fallback.
+//! tile of `MR x NR` (6 x 64: 24 accumulators) and a portable fallback.
+//!
+//! Why 6 x 64 and not 12 x 32 (the same 24 accumulators): each k-step is four panel loads and
+//! six broadcasts for 24 FMAs instead of two and twelve, and the broadcasts come from rows of
+//! `x` in L2. Measured, interleaved builds on the paper preset (`predict_time paper`, medians of
+//! 6 runs): Fast-LeWM 168 -> 187 GFLOP/s, LeWM 154 -> 177; `kernel_bench` all shapes 157 -> 169.
 //!
 //! Blocking, for the dynamics' shapes (a few hundred rows, K = 192 .. 2048, N = 192 .. 2048):
 //! K in blocks of `KC` so one panel block (`KC x NR`, 32 KiB) stays in L1 while every row tile
-//! of the call streams past it. Each step of the kernel is two panel loads and `MR` broadcasts
-//! straight from the rows of `x` (packing `x` as well measured slower: it is read only
-//! `N / NR` times). The bias initialises the accumulators of the first k-block; later blocks add onto
-//! `y`. While one panel block computes, the next is prefetched into L2 a slice per row tile: the
-//! dynamics' weights come from L3 (a plan cycles through ~30 MiB of them), and without it the
-//! first tile of every block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s
-//! on one core). The slice is spread through the tile's k-loop, a line every few steps: issued
-//! as a burst it stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s, 95% of a
-//! core's peak). Edge columns are masked, edge rows use a narrower tile of the same kernel.
+//! of the call streams past it (KC = 192 or 256 measured 5% slower in `kernel_bench`). Each
+//! step of the kernel reads the panel and broadcasts straight from the rows of `x` (packing `x`
+//! as well measured slower: it is read only `N / NR` times). The bias initialises the
+//! accumulators of the first k-block; later blocks add onto `y`. While one panel block
+//! computes, the next is prefetched into L2 a slice per row tile: the dynamics' weights come
+//! from L3 (a plan cycles through ~30 MiB of them), and without it the first tile of every
+//! block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s on one core).
+//! The slice is spread through the tile's k-loop, a line every few steps: issued as a burst it
+//! stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s). Edge columns are
+//! masked, edge rows use a narrower tile of the same kernel.
 
 use std::ops::Range;
 
@@ -19,9 +25,9 @@ use crate::gelu::Activation;
 use crate::packed::{NR, PackedMatrix};
 
 /// Rows per register tile.
-pub const MR: usize = 12;
+pub const MR: usize = 6;
 /// Depth of one k-block.
-pub const KC: usize = 256;
+pub const KC: usize = 128;
 
 /// How a product's accumulators start.
 #[derive(Clone, Copy, Debug)]
@@ -169,6 +175,8 @@ mod avx512 {
     use super::{KC, MR, Start};
     use crate::gelu::{Activation, wide};
     use crate::packed::{NR, PackedMatrix};
+    /// AVX-512 registers per panel row.
+    const NV: usize = NR / 16;
 
     /// # Safety
     /// AVX-512F, DQ and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
@@ -195,7 +203,7 @@ mod avx512 {
             for p in p0..p1 {
                 let c0 = p * NR;
                 let width = NR.min(cols.end - c0);
-                let mask = if width == NR { u32::MAX } else { (1u32 << width) - 1 };
+                let mask = if width == NR { u64::MAX } else { (1u64 << width) - 1 };
                 let b = w.block(p, k0, kc).as_ptr();
                 let init = match (k0 == ks.start, start) {
                     (true, Start::Bias(bias)) => Some(bias[c0..].as_ptr()),
@@ -237,12 +245,6 @@ mod avx512 {
                     // floats; see above for c.
                     unsafe {
                         match MR.min(rows - t0) {
-                            12 => tile::<12>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            11 => tile::<11>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            10 => tile::<10>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            9 => tile::<9>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            8 => tile::<8>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            7 => tile::<7>(a, lda, b, kc, c, ldy, init, act, mask, pf),
                             6 => tile::<6>(a, lda, b, kc, c, ldy, init, act, mask, pf),
                             5 => tile::<5>(a, lda, b, kc, c, ldy, init, act, mask, pf),
                             4 => tile::<4>(a, lda, b, kc, c, ldy, init, act, mask, pf),
@@ -275,30 +277,27 @@ mod avx512 {
         ldc: usize,
         init: Option<*const f32>,
         act: Option<Activation>,
-        mask: u32,
+        mask: u64,
         prefetch: (*const f32, usize),
     ) {
         let (pf, lines) = prefetch;
         // One line every `every` k-steps; what does not fit (lines > kc) goes after the loop.
         let every = (kc / lines.max(1)).max(1);
         let (mut issued, mut due) = (0, 0);
-        let (lo, hi) = (mask as u16, (mask >> 16) as u16);
-        let mut acc0 = [_mm512_setzero_ps(); R];
-        let mut acc1 = [_mm512_setzero_ps(); R];
+        let lane: [u16; NV] = std::array::from_fn(|j| (mask >> (16 * j)) as u16);
+        let mut acc = [[_mm512_setzero_ps(); NV]; R];
         // SAFETY (all blocks below): the pointer ranges are those the contract names; masked
         // loads and stores touch only the columns in `mask`.
         match init {
             Some(bias) => unsafe {
-                let (b0, b1) = (_mm512_maskz_loadu_ps(lo, bias), _mm512_maskz_loadu_ps(hi, bias.add(16)));
-                for i in 0..R {
-                    acc0[i] = b0;
-                    acc1[i] = b1;
-                }
+                let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(lane[j], bias.add(16 * j)));
+                acc.iter_mut().for_each(|row| *row = bv);
             },
             None => unsafe {
-                for i in 0..R {
-                    acc0[i] = _mm512_maskz_loadu_ps(lo, c.add(i * ldc));
-                    acc1[i] = _mm512_maskz_loadu_ps(hi, c.add(i * ldc + 16));
+                for (i, row) in acc.iter_mut().enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        *v = _mm512_maskz_loadu_ps(lane[j], c.add(i * ldc + 16 * j));
+                    }
                 }
             },
         }
@@ -310,12 +309,12 @@ mod avx512 {
                 due += every;
             }
             unsafe {
-                let b0 = _mm512_loadu_ps(b.add(kk * NR));
-                let b1 = _mm512_loadu_ps(b.add(kk * NR + 16));
-                for i in 0..R {
+                let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_loadu_ps(b.add(kk * NR + 16 * j)));
+                for (i, row) in acc.iter_mut().enumerate() {
                     let av = _mm512_set1_ps(*a.add(i * lda + kk));
-                    acc0[i] = _mm512_fmadd_ps(av, b0, acc0[i]);
-                    acc1[i] = _mm512_fmadd_ps(av, b1, acc1[i]);
+                    for (v, w) in row.iter_mut().zip(&bv) {
+                        *v = _mm512_fmadd_ps(av, *w, *v);
+                    }
                 }
             }
         }
@@ -324,18 +323,13 @@ mod avx512 {
             unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(line * 16).cast()) };
         }
         match act {
-            Some(Activation::Gelu) => {
-                (0..R).for_each(|i| (acc0[i], acc1[i]) = (wide::gelu16(acc0[i]), wide::gelu16(acc1[i])))
-            }
-            Some(Activation::Silu) => {
-                (0..R).for_each(|i| (acc0[i], acc1[i]) = (wide::silu16(acc0[i]), wide::silu16(acc1[i])))
-            }
+            Some(Activation::Gelu) => acc.iter_mut().flatten().for_each(|v| *v = wide::gelu16(*v)),
+            Some(Activation::Silu) => acc.iter_mut().flatten().for_each(|v| *v = wide::silu16(*v)),
             None => {}
         }
-        for i in 0..R {
-            unsafe {
-                _mm512_mask_storeu_ps(c.add(i * ldc), lo, acc0[i]);
-                _mm512_mask_storeu_ps(c.add(i * ldc + 16), hi, acc1[i]);
+        for (i, row) in acc.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                unsafe { _mm512_mask_storeu_ps(c.add(i * ldc + 16 * j), lane[j], *v) };
             }
         }
     }
@@ -412,6 +406,7 @@ mod tests {
                 (11, 257, 96),
                 (24, 40, 17),
                 (110, 192, 576),
+                (7, 129, 150),
             ] {
                 check(rows, k, n, k, n, simd);
                 check(rows, k, n, k + 5, n + 3, simd);
@@ -423,7 +418,7 @@ mod tests {
     /// summed into one output (`Bias` then `Add`), give the whole product.
     #[test]
     fn column_and_k_ranges_compose_to_the_whole_product() {
-        let (rows, k, n) = (29, 300, 70);
+        let (rows, k, n) = (29, 300, 2 * NR + 6);
         let x = values(rows * k, 5);
         let w = values(k * n, 9);
         let b = values(n, 13);
@@ -437,10 +432,10 @@ mod tests {
                     portable(x, rows, k, &packed, cols, ks, start, y, ldy)
                 }
             };
-            // Columns: [0, 32) and [32, 70) (a masked last panel) into one output.
+            // Columns: the first panel, then the rest (a full and a masked panel) into one output.
             let mut y = vec![f32::NAN; rows * n];
-            run(&x, 0..32, 0..k, Start::Bias(&b), &mut y, n);
-            run(&x, 32..n, 0..k, Start::Bias(&b), &mut y[32..], n);
+            run(&x, 0..NR, 0..k, Start::Bias(&b), &mut y, n);
+            run(&x, NR..n, 0..k, Start::Bias(&b), &mut y[NR..], n);
             // k: [0, 100) from the bias, then [100, 300) added, x offset to each range's start.
             let mut z = vec![f32::NAN; rows * n];
             run(&x, 0..n, 0..100, Start::Bias(&b), &mut z, n);

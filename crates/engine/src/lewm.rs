@@ -28,6 +28,7 @@ use crate::gelu::silu_slice;
 use crate::gemm::{ROW_TILE, gelu_mlp, linear, linear_part};
 use crate::kernel::Start;
 use crate::norm::{layer_norm, modulated_row};
+use crate::packed::NR;
 use crate::scratch::{Scratch, grow};
 use crate::weights::{Affine, Dense, ProjectorWeights, param};
 
@@ -57,12 +58,12 @@ pub struct ConditionalBlockWeights {
 const GROUP_WIDTH: usize = 256;
 
 /// How many groups the attention's heads run in: the fewest whose width fits GROUP_WIDTH,
-/// divides the heads evenly and keeps each group's columns on the kernels' 32-column
+/// divides the heads evenly and keeps each group's columns on the kernels' panel
 /// boundaries; else one group of all heads.
 pub fn head_groups(heads: usize, head_dim: usize) -> usize {
     let per_group = (1..=heads)
         .rev()
-        .find(|&g| heads.is_multiple_of(g) && g * head_dim <= GROUP_WIDTH && (g * head_dim).is_multiple_of(32))
+        .find(|&g| heads.is_multiple_of(g) && g * head_dim <= GROUP_WIDTH && (g * head_dim).is_multiple_of(NR))
         .unwrap_or(heads);
     heads / per_group
 }

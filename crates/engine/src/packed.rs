@@ -7,8 +7,8 @@
 
 use crate::pages::PageBuf;
 
-/// Columns per panel: two AVX-512 registers.
-pub const NR: usize = 32;
+/// Columns per panel: four AVX-512 registers.
+pub const NR: usize = 64;
 
 #[derive(Clone, Debug)]
 pub struct PackedMatrix {
@@ -57,7 +57,7 @@ mod tests {
 
     #[test]
     fn panels_hold_the_columns_and_zero_padding() {
-        let (k, n) = (3, 37);
+        let (k, n) = (3, NR + 5);
         let w: Vec<f32> = (0..k * n).map(|i| i as f32 + 1.0).collect();
         let p = PackedMatrix::new(&w, k, n);
         assert_eq!(p.panels(), 2);
