@@ -9,7 +9,9 @@
 //! - while the window still grows from the start (`len <= history`), every earlier token keeps
 //!   its latent, action and position, and attention is causal, so its keys/values at every
 //!   layer are those of the previous step: only the new token is run. Once the window slides,
-//!   every token's position changes and the whole window is recomputed;
+//!   every token's position changes and the whole window is recomputed, so its keys/values
+//!   live only for their layer's attention, in an L2-sized buffer: written into the 22 MiB
+//!   cache they came back from L3 (LeWM 291 -> 270 and 315 -> 280 ms per call, interleaved);
 //! - in the last layer only the last token's output is read, so the other tokens stop after
 //!   their keys/values.
 //!
@@ -172,6 +174,7 @@ impl LewmWeights {
         let qs = grow(&mut s.c, c * hist * group_max);
         let ctx = grow(&mut s.d, c * hist * group_max);
         let y = grow(&mut s.f, c * hist * d);
+        let window_kv = grow(&mut s.window_kv, c * hist * 2 * group_max);
 
         let mut prev_start = usize::MAX;
         let mut cached = 0;
@@ -223,15 +226,14 @@ impl LewmWeights {
                     );
                 }
                 layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
-                // Every row's keys/values go to the cache, where each candidate's new rows sit
-                // at one stride (one new token, or the whole window once it slides).
+                // Keys/values: a growing window's one new token per candidate goes to the cache
+                // (each candidate's row at one stride) for the steps after. A sliding window's
+                // are read by this layer's attention alone (the next step recomputes them all):
+                // they go to a group-sized buffer in L2 instead.
                 let kv_rows = rows;
-                let (kv0, kv_stride) = if nn == 1 {
-                    (kv_at(l, 0, first_new), hist * kv_row)
-                } else {
-                    debug_assert!(first_new == 0 && nn == hist);
-                    (kv_at(l, 0, 0), kv_row)
-                };
+                let window = nn > 1;
+                debug_assert!(!window || (first_new == 0 && nn == hist));
+                let (kv0, cache_stride) = (kv_at(l, 0, first_new), hist * kv_row);
                 // The last layer only feeds the last token onward: its other rows stop after
                 // their keys/values (their queries are row nn - 1 of each candidate in u).
                 let (q_ld, q_off) = if l + 1 == depth && nn > 1 {
@@ -249,7 +251,11 @@ impl LewmWeights {
                 let gw = b.group;
                 for g in 0..inner / gw {
                     let (kc, qc) = (2 * g * gw..2 * (g + 1) * gw, g * gw..(g + 1) * gw);
-                    let kv_out = &mut kv[kv0 + 2 * g * gw..];
+                    let (kv_out, kv_stride): (&mut [f32], usize) = if window {
+                        (&mut window_kv[..], 2 * gw)
+                    } else {
+                        (&mut kv[kv0 + 2 * g * gw..], cache_stride)
+                    };
                     linear_part(
                         u,
                         kv_rows,
@@ -274,11 +280,15 @@ impl LewmWeights {
                         qs,
                         gw,
                     );
-                    let kv_ref: &[f32] = kv;
+                    let kv_ref: &[f32] = if window { window_kv } else { kv };
                     for r in 0..rows {
                         let (cand, p) = row_pos(r, compact);
                         let key = |j: usize| -> (&[f32], &[f32]) {
-                            let at = kv_at(l, cand, j) + 2 * g * gw;
+                            let at = if window {
+                                (cand * nn + j) * 2 * gw
+                            } else {
+                                kv_at(l, cand, j) + 2 * g * gw
+                            };
                             (&kv_ref[at..at + gw], &kv_ref[at + gw..at + 2 * gw])
                         };
                         let q = &qs[r * gw..(r + 1) * gw];

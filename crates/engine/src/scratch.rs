@@ -40,6 +40,8 @@ pub struct Scratch {
     pub g: Buf,
     pub h: Buf,
     pub kv: Buf,
+    /// One head group's keys/values of a sliding LeWM window, for one layer's attention.
+    pub window_kv: Buf,
     /// Every latent of a LeWM chunk when the caller wants only some of them.
     pub full: Buf,
 }
