@@ -36,6 +36,9 @@ pub struct FastLewmWeights {
     /// Sinusoidal positions 0..=MAX_KEYS, `[MAX_KEYS + 1, D]`, as burn computes them.
     pub positions: Vec<f32>,
     pub prefix: Vec<PreNormBlock>,
+    /// The last prefix layer's qkv split into its queries and keys/values: under the planner's
+    /// terminal cost only the wanted prefixes need a query there.
+    last_q: Option<(Dense, Dense)>,
     pub prefix_norm: Affine,
     pub predictor: Vec<ModulatedBlockWeights>,
     pub d: usize,
@@ -99,8 +102,16 @@ impl FastLewmWeights {
             )
             .max()
             .unwrap_or(0);
+        let last_q = prefix.last().map(|b| {
+            let inner = b.inner();
+            (
+                b.qkv.columns(&(0..inner).collect::<Vec<_>>()),
+                b.qkv.columns(&(inner..3 * inner).collect::<Vec<_>>()),
+            )
+        });
         Ok(Self {
             widest,
+            last_q,
             state,
             action: ActionWeights::new("action_encoder", &m.action_encoder)?,
             positions: sinusoidal(MAX_KEYS + 1, d),
@@ -221,7 +232,17 @@ impl FastLewmWeights {
             let normed = grow(&mut s.b, rows * d);
             layer_norm(x, d, b.eps, normed);
             let qkv = grow(&mut s.c, rows * 3 * inner);
-            linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
+            match &self.last_q {
+                Some((q, kv)) if last && w < h => {
+                    // Keys/values of every token; queries of the wanted prefixes alone.
+                    linear(normed, rows, d, kv, &mut qkv[inner..], 3 * inner, Parallelism::None);
+                    for &j in outputs {
+                        let y = &mut qkv[j * 3 * inner..];
+                        linear(&normed[j * d..], c, h * d, q, y, h * 3 * inner, Parallelism::None);
+                    }
+                }
+                _ => linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None),
+            }
             let ctx = grow(&mut s.d, rows * inner);
             for cand in 0..c {
                 let st = if has_state {

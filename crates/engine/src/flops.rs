@@ -60,12 +60,14 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
             let rows = predictor_rows.unwrap_or(m).min(m);
             // The last prefix layer over `tokens` tokens, the first `first_key` keys (the
             // state token) from elsewhere: keys/values for every token, the rest for the wanted
-            // (last `rows`) prefixes only (the engine and burn alike); all of it for every output.
-            let last_layer = |first_key: usize, tokens: usize| {
+            // (last `rows`) prefixes only (the engine and burn alike; burn's queries for every
+            // token, the engine's for the wanted ones, `q_all` false); all of it for every output.
+            let last_layer = |first_key: usize, tokens: usize, q_all: bool| {
                 if predictor_rows.is_none() {
                     return layer(tokens) + attn(first_key, tokens);
                 }
-                mm(tokens, 3 * d, d)
+                mm(tokens, 2 * d, d)
+                    + mm(if q_all { tokens } else { rows }, d, d)
                     + mm(rows, d, d)
                     + 2.0 * mm(rows, f.prefix_mlp_dim, d)
                     + (tokens - rows..tokens)
@@ -73,8 +75,8 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
                         .sum::<f64>()
             };
             let depth = f.prefix_depth.saturating_sub(1) as f64;
-            let prefix_exec = depth * (layer(m) + attn(state, m)) + last_layer(state, m);
-            let prefix_ref = depth * (layer(m + state) + attn(0, m + state)) + last_layer(0, m + state);
+            let prefix_exec = depth * (layer(m) + attn(state, m)) + last_layer(state, m, false);
+            let prefix_ref = depth * (layer(m + state) + attn(0, m + state)) + last_layer(0, m + state, true);
             let state_ref = state as f64 * (mm(1, f.state_hidden, d) + mm(1, d, f.state_hidden));
             (
                 act_exec + prefix_exec + predictor(rows),
@@ -138,10 +140,11 @@ mod tests {
             "{g:?}"
         );
         // The planner's cost: one predictor row per candidate instead of five, and the last
-        // prefix layer's attention, projection and MLP for the last token only (it attends to
-        // the state token and all five actions).
+        // prefix layer's query, attention, projection and MLP for the last token only (it
+        // attends to the state token and all five actions).
         let p = plan_dynamics_flops(&c, 1, 5);
-        let last_layer = 2.0 * (5.0 * 192.0 * 576.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * 6.0;
+        let last_layer =
+            2.0 * (5.0 * 192.0 * 384.0 + 192.0 * 192.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * 6.0;
         assert_eq!(
             p.executed,
             predictor / 5.0 + action + 2.0 * (prefix_layer + attn) + last_layer
