@@ -33,7 +33,7 @@ const LEWM_CHUNK: usize = 256;
 
 enum DynamicsWeights {
     Lewm(LewmWeights),
-    FastLewm(Box<FastLewmWeights>),
+    FastLewm(FastLewmWeights),
 }
 
 /// The state token's keys/values for the last shared anchor (the same z for a whole plan).
@@ -64,7 +64,7 @@ impl Engine {
     pub fn from_model(model: &WorldModel) -> Result<Self, EngineError> {
         let dynamics = match &model.dynamics {
             Dynamics::Lewm(m) => DynamicsWeights::Lewm(LewmWeights::new(model, m)?),
-            Dynamics::FastLewm(m) => DynamicsWeights::FastLewm(Box::new(FastLewmWeights::new(model, m)?)),
+            Dynamics::FastLewm(m) => DynamicsWeights::FastLewm(FastLewmWeights::new(model, m)?),
         };
         Ok(Self {
             config: model.config().clone(),
