@@ -65,13 +65,49 @@ fn erf_abs_accurate(x: f32) -> f32 {
     large.copysign(x)
 }
 
-/// Exact GELU, `x/2 (1 + erf(x / sqrt 2))`, as burn's `gelu`. erf enters as `1 + erf`, so its
-/// absolute error is what counts and the series branch near 0 is not needed (GELU error stays
-/// below 2e-7 of max(1, |x|) without the series' arithmetic; plan-time A/B pairs showed no
-/// difference beyond this machine's noise).
+/// erf(x) for GELU, as `x P(x^2) / Q(x^2)` on |x| <= 4 (clamped beyond, where erf is 1 to
+/// f32): P and Q of degree 5, fitted here by least squares against f64 erf (max error 8.6e-8
+/// in exact arithmetic, 3.4e-7 absolute evaluated in f32). Fewer operations than A&S 7.1.26's
+/// `exp`, reciprocal and polynomial (18 against ~28 per 16 lanes), and GELU is evaluated in
+/// the stores of every MLP's first product, where each vector operation takes an FMA port
+/// slot from the product.
+pub(crate) const ERF_P: [f32; 6] = [
+    1.128_379_0,
+    0.207_025_45,
+    0.054_931_264,
+    0.004_470_561_2,
+    0.000_299_136_15,
+    1.903_043_1e-6,
+];
+pub(crate) const ERF_Q: [f32; 6] = [
+    1.0,
+    0.516_801_6,
+    0.120_963_22,
+    0.016_386_96,
+    0.001_330_227,
+    3.731_057_6e-5,
+];
+/// Where [`erf_rational`] clamps its argument.
+pub(crate) const ERF_CLAMP: f32 = 4.0;
+
+#[inline(always)]
+fn erf_rational(x: f32) -> f32 {
+    // NaN stays NaN.
+    let x = x.clamp(-ERF_CLAMP, ERF_CLAMP);
+    let t = x * x;
+    let p = ERF_P[1..].iter().rev().fold(0.0f32, |acc, &c| acc.mul_add(t, c));
+    let p = p.mul_add(t, ERF_P[0]);
+    let q = ERF_Q[1..].iter().rev().fold(0.0f32, |acc, &c| acc.mul_add(t, c));
+    let q = q.mul_add(t, ERF_Q[0]);
+    x * p / q
+}
+
+/// Exact GELU, `x/2 (1 + erf(x / sqrt 2))`, as burn's `gelu`, with [`erf_rational`]. erf
+/// enters as `1 + erf`, so its absolute error is what counts: GELU stays within 2e-7 of
+/// max(1, |x|).
 #[inline(always)]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf_abs_accurate(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + erf_rational(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// SiLU, `x sigmoid(x)`.
@@ -175,21 +211,22 @@ pub(crate) mod wide {
         _mm512_scalef_ps(p, n)
     }
 
-    /// GELU of 16 lanes, as [`super::gelu`].
+    /// GELU of 16 lanes, as [`super::gelu`] (the division a reciprocal and a Newton step).
     #[target_feature(enable = "avx512f,avx512dq")]
     #[inline]
     pub(crate) fn gelu16(x: __m512) -> __m512 {
-        let sign = _mm512_set1_ps(-0.0);
+        use super::{ERF_CLAMP, ERF_P, ERF_Q};
         let xs = _mm512_mul_ps(x, _mm512_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
-        let a = _mm512_andnot_ps(sign, xs);
-        let t = recip(_mm512_fmadd_ps(a, _mm512_set1_ps(0.327_591_1), _mm512_set1_ps(1.0)));
-        let mut poly = _mm512_set1_ps(1.061_405_4);
-        for c in [-1.453_152_1, 1.421_413_8, -0.284_496_74, 0.254_829_6] {
-            poly = _mm512_fmadd_ps(poly, t, _mm512_set1_ps(c));
+        // min/max return their second operand when either is NaN: NaN stays NaN.
+        let c = _mm512_max_ps(_mm512_set1_ps(-ERF_CLAMP), _mm512_min_ps(_mm512_set1_ps(ERF_CLAMP), xs));
+        let t = _mm512_mul_ps(c, c);
+        let mut p = _mm512_set1_ps(ERF_P[5]);
+        let mut q = _mm512_set1_ps(ERF_Q[5]);
+        for i in (0..5).rev() {
+            p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(ERF_P[i]));
+            q = _mm512_fmadd_ps(q, t, _mm512_set1_ps(ERF_Q[i]));
         }
-        let e = exp(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), a), a));
-        let large = _mm512_fnmadd_ps(_mm512_mul_ps(poly, t), e, _mm512_set1_ps(1.0));
-        let erf = _mm512_or_ps(large, _mm512_and_ps(sign, xs));
+        let erf = _mm512_mul_ps(_mm512_mul_ps(c, p), recip(q));
         let half = _mm512_mul_ps(x, _mm512_set1_ps(0.5));
         _mm512_fmadd_ps(half, erf, half)
     }
