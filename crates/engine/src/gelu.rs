@@ -72,10 +72,10 @@ fn erf_abs_accurate(x: f32) -> f32 {
 /// the stores of every MLP's first product, where each vector operation takes an FMA port
 /// slot from the product.
 pub(crate) const ERF_P: [f32; 6] = [
-    1.128_379_0,
+    std::f32::consts::FRAC_2_SQRT_PI,
     0.207_025_45,
     0.054_931_264,
-    0.004_470_561_2,
+    0.004_470_561,
     0.000_299_136_15,
     1.903_043_1e-6,
 ];
