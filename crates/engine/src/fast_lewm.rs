@@ -38,7 +38,7 @@ pub struct FastLewmWeights {
     pub prefix: Vec<PreNormBlock>,
     /// The last prefix layer's qkv split into its queries and keys/values: under the planner's
     /// terminal cost only the wanted prefixes need a query there.
-    last_q: Option<Box<(Dense, Dense)>>,
+    last_qkv_split: Option<Box<(Dense, Dense)>>,
     pub prefix_norm: Affine,
     pub predictor: Vec<ModulatedBlockWeights>,
     pub d: usize,
@@ -102,7 +102,7 @@ impl FastLewmWeights {
             )
             .max()
             .unwrap_or(0);
-        let last_q = prefix.last().map(|b| {
+        let last_qkv_split = prefix.last().map(|b| {
             let inner = b.inner();
             Box::new((
                 b.qkv.columns(&(0..inner).collect::<Vec<_>>()),
@@ -111,7 +111,7 @@ impl FastLewmWeights {
         });
         Ok(Self {
             widest,
-            last_q,
+            last_qkv_split,
             state,
             action: ActionWeights::new("action_encoder", &m.action_encoder)?,
             positions: sinusoidal(MAX_KEYS + 1, d),
@@ -232,7 +232,7 @@ impl FastLewmWeights {
             let normed = grow(&mut s.b, rows * d);
             layer_norm(x, d, b.eps, normed);
             let qkv = grow(&mut s.c, rows * 3 * inner);
-            match self.last_q.as_deref() {
+            match self.last_qkv_split.as_deref() {
                 Some((q, kv)) if last && w < h => {
                     // Keys/values of every token; queries of the wanted prefixes alone.
                     linear(normed, rows, d, kv, &mut qkv[inner..], 3 * inner, Parallelism::None);

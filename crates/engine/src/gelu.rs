@@ -1,5 +1,5 @@
-//! Element-wise activations without libm: a polynomial `exp`, an `erf` accurate to ~2e-7
-//! (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. The slice versions run the
+//! Element-wise activations without libm: a polynomial `exp`, a rational `erf` accurate to
+//! ~3e-7 (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. The slice versions run the
 //! same formulas in AVX-512 intrinsics when the CPU has it (chosen at run time), the scalar
 //! ones elsewhere. They use `mul_add`, one instruction with FMA; elsewhere libm's exact fma
 //! (slow, correct).
@@ -31,46 +31,12 @@ pub fn exp(x: f32) -> f32 {
     p * scale
 }
 
-/// erf(x) in f32, max absolute error ~2e-7. |x| < 0.5: the Maclaurin series to x^13
-/// (truncation < 2e-8); otherwise Abramowitz & Stegun 7.1.26, 1 - t P(t) e^{-x^2} with
-/// t = 1/(1 + p|x|) (error <= 1.5e-7), which is accurate where 1 - erf is not tiny relative to 1.
-#[inline(always)]
-pub fn erf(x: f32) -> f32 {
-    let a = x.abs();
-    // Series: 2/sqrt(pi) * sum_n (-1)^n x^(2n+1) / (n! (2n+1)).
-    let x2 = x * x;
-    let s = 1.205_533_3e-4_f32;
-    let s = s.mul_add(x2, -8.548_327e-4);
-    let s = s.mul_add(x2, 5.223_977_6e-3);
-    let s = s.mul_add(x2, -2.686_617_1e-2);
-    let s = s.mul_add(x2, 1.128_379_2e-1);
-    let s = s.mul_add(x2, -3.761_263_9e-1);
-    let s = s.mul_add(x2, std::f32::consts::FRAC_2_SQRT_PI);
-    let small = x * s;
-    if a < 0.5 { small } else { erf_abs_accurate(x) }
-}
-
-/// erf(x) by Abramowitz & Stegun 7.1.26 alone: absolute error <= 1.5e-7 everywhere, but not
-/// relative accuracy near 0 (where 1 - t P(t) e^{-x^2} cancels).
-#[inline(always)]
-fn erf_abs_accurate(x: f32) -> f32 {
-    let a = x.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * a);
-    let poly = 1.061_405_4_f32;
-    let poly = poly.mul_add(t, -1.453_152_1);
-    let poly = poly.mul_add(t, 1.421_413_8);
-    let poly = poly.mul_add(t, -0.284_496_74);
-    let poly = poly.mul_add(t, 0.254_829_6);
-    let large = (-poly * t).mul_add(exp(-a * a), 1.0);
-    large.copysign(x)
-}
-
-/// erf(x) for GELU, as `x P(x^2) / Q(x^2)` on |x| <= 4 (clamped beyond, where erf is 1 to
+/// erf(x) in f32, as `x P(x^2) / Q(x^2)` on |x| <= 4 (clamped beyond, where erf is 1 to
 /// f32): P and Q of degree 5, fitted here by least squares against f64 erf (max error 8.6e-8
-/// in exact arithmetic, 3.4e-7 absolute evaluated in f32). Fewer operations than A&S 7.1.26's
-/// `exp`, reciprocal and polynomial (18 against ~28 per 16 lanes), and GELU is evaluated in
-/// the stores of every MLP's first product, where each vector operation takes an FMA port
-/// slot from the product.
+/// in exact arithmetic, 3.4e-7 absolute evaluated in f32). Fewer operations than the A&S 7.1.26
+/// form used before, with its `exp`, reciprocal and polynomial (18 against ~28 per 16 lanes),
+/// and GELU is evaluated in the stores of every MLP's first product, where each vector
+/// operation takes an FMA port slot from the product.
 pub(crate) const ERF_P: [f32; 6] = [
     std::f32::consts::FRAC_2_SQRT_PI,
     0.207_025_45,
@@ -91,7 +57,7 @@ pub(crate) const ERF_Q: [f32; 6] = [
 pub(crate) const ERF_CLAMP: f32 = 4.0;
 
 #[inline(always)]
-fn erf_rational(x: f32) -> f32 {
+pub fn erf_rational(x: f32) -> f32 {
     // NaN stays NaN.
     let x = x.clamp(-ERF_CLAMP, ERF_CLAMP);
     let t = x * x;
@@ -326,7 +292,7 @@ mod tests {
         let mut xs: Vec<f32> = (-120_000..=120_000).map(|i| i as f32 * 1e-4).collect();
         xs.extend([-30.0, -9.0, 9.0, 30.0, 1e-30, -1e-7]);
         for &x in &xs {
-            let e = (erf(x) as f64 - erf64(x as f64)).abs();
+            let e = (erf_rational(x) as f64 - erf64(x as f64)).abs();
             worst_erf = worst_erf.max(e);
             let xd = x as f64;
             let g64 = 0.5 * xd * (1.0 + erf64(xd / std::f64::consts::SQRT_2));
@@ -336,7 +302,7 @@ mod tests {
         assert!(worst_erf < 4e-7, "erf max error {worst_erf:e}");
         assert!(worst_gelu < 4e-7, "gelu max error {worst_gelu:e}");
         // Near zero erf keeps its relative accuracy.
-        assert!(((erf(1e-6) as f64) / (erf64(1e-6)) - 1.0).abs() < 1e-6);
+        assert!(((erf_rational(1e-6) as f64) / (erf64(1e-6)) - 1.0).abs() < 1e-6);
     }
 
     #[test]
