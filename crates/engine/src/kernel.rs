@@ -15,7 +15,7 @@
 //! computes, the next is prefetched into L2 a slice per row tile: the dynamics' weights come
 //! from L3 (a plan cycles through ~30 MiB of them), and without it the first tile of every
 //! block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s on one core).
-//! The slice is spread through the tile's k-loop, a line every few steps: issued as a burst it
+//! The slice is spread through the tile's k-loop, a line per group of four k-steps: issued as a burst it
 //! stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s). Edge columns are
 //! masked, edge rows use a narrower tile of the same kernel.
 
@@ -177,6 +177,8 @@ mod avx512 {
     use crate::packed::{NR, PackedMatrix};
     /// AVX-512 registers per panel row.
     const NV: usize = NR / 16;
+    /// k-steps per unrolled group of the tile's loop.
+    const GROUP: usize = 4;
 
     /// # Safety
     /// AVX-512F, DQ and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
@@ -281,9 +283,6 @@ mod avx512 {
         prefetch: (*const f32, usize),
     ) {
         let (pf, lines) = prefetch;
-        // One line every `every` k-steps; what does not fit (lines > kc) goes after the loop.
-        let every = (kc / lines.max(1)).max(1);
-        let (mut issued, mut due) = (0, 0);
         let lane: [u16; NV] = std::array::from_fn(|j| (mask >> (16 * j)) as u16);
         let mut acc = [[_mm512_setzero_ps(); NV]; R];
         // SAFETY (all blocks below): the pointer ranges are those the contract names; masked
@@ -301,22 +300,47 @@ mod avx512 {
                 }
             },
         }
-        for kk in 0..kc {
-            if kk == due && issued < lines {
-                // SAFETY: issued < lines; a prefetch never faults anyway.
-                unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(issued * 16).cast()) };
-                issued += 1;
-                due += every;
-            }
-            unsafe {
-                let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_loadu_ps(b.add(kk * NR + 16 * j)));
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(*a.add(i * lda + kk));
-                    for (v, w) in row.iter_mut().zip(&bv) {
-                        *v = _mm512_fmadd_ps(av, *w, *v);
+        // One pointer per row, so each broadcast addresses `row + 4 kk + displacement`.
+        let rows: [*const f32; R] = std::array::from_fn(|i| unsafe { a.add(i * lda) });
+        // k-step `kk`: one panel row against every row's `a[kk]` (a macro: a closure here
+        // does not inherit the AVX-512 target features and measured 3% slower).
+        macro_rules! step {
+            ($kk:expr) => {
+                unsafe {
+                    let kk = $kk;
+                    let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_loadu_ps(b.add(kk * NR + 16 * j)));
+                    for (row, p) in acc.iter_mut().zip(&rows) {
+                        let av = _mm512_set1_ps(*p.add(kk));
+                        for (v, w) in row.iter_mut().zip(&bv) {
+                            *v = _mm512_fmadd_ps(av, *w, *v);
+                        }
                     }
                 }
+            };
+        }
+        // Steps in groups of four, the prefetch test once per group: a k-step at a time the
+        // row addresses and that test were ~10 scalar instructions per 24 FMAs, competing for
+        // the FMA ports (`predict_time paper 40 fast-lewm f32 terminal`, alternated: 1.288 ->
+        // 1.254 s, medians of 8; groups of two or eight measured slower in `kernel_bench`).
+        let groups = kc / GROUP;
+        let per_group = lines.div_ceil(groups.max(1));
+        let (mut issued, mut kk) = (0, 0);
+        while kk + GROUP <= kc {
+            for _ in 0..per_group {
+                if issued < lines {
+                    // SAFETY: issued < lines; a prefetch never faults anyway.
+                    unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(issued * 16).cast()) };
+                    issued += 1;
+                }
             }
+            for u in 0..GROUP {
+                step!(kk + u);
+            }
+            kk += GROUP;
+        }
+        while kk < kc {
+            step!(kk);
+            kk += 1;
         }
         for line in issued..lines {
             // SAFETY: as above.
