@@ -4,7 +4,7 @@
 //! scratch, so the threads never wait on each other inside a call.
 
 use std::ops::Range;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use fastlewm_model::{Dynamics, ModelConfig, ModelKind, Variant, WorldModel};
@@ -19,6 +19,7 @@ use crate::predictor;
 use crate::schedule::{Balance, on_each_thread, split_rows};
 use crate::scratch::{Buf, Scratch, ScratchPool, grow};
 use crate::vit::VitWeights;
+use crate::weights::Dense;
 
 /// Candidates per Fast-LeWM prefix-encoder chunk: enough rows (x H) for efficient GEMMs, few
 /// enough that a chunk's activations stay in cache.
@@ -36,11 +37,13 @@ enum DynamicsWeights {
     FastLewm(FastLewmWeights),
 }
 
-/// The state token's keys/values for the last shared anchor (the same z for a whole plan).
+/// What Fast-LeWM derives from the last shared anchor (the same z for a whole plan): the
+/// state token's keys/values and the predictor's folded first modulation head.
 #[derive(Default)]
 struct StateCache {
     z: Vec<f32>,
     kv: Vec<f32>,
+    head: Option<Arc<Dense>>,
 }
 
 /// A fused fp32 CPU forward of a world model for planning.
@@ -217,19 +220,26 @@ impl Engine {
                 });
             }
             DynamicsWeights::FastLewm(fast) => {
-                let cache = if shared && fast.state.is_some() {
+                let (cache, head) = if shared {
                     let mut cache = self.state_cache.lock().unwrap_or_else(|e| e.into_inner());
-                    if cache.z != z[..d] {
-                        let mut s = self.pool.take();
-                        let mut kv = vec![0f32; fast.state_kv_len()];
-                        with_precision(self.precision, || fast.state_kv(&z[..d], 1, &mut s, &mut kv));
-                        self.pool.put(s);
+                    if cache.z != z[..d] || cache.head.is_none() {
+                        let mut kv = Vec::new();
+                        if fast.state.is_some() {
+                            kv.resize(fast.state_kv_len(), 0.0);
+                            let mut s = self.pool.take();
+                            with_precision(self.precision, || fast.state_kv(&z[..d], 1, &mut s, &mut kv));
+                            self.pool.put(s);
+                        }
                         cache.z = z[..d].to_vec();
                         cache.kv = kv;
+                        cache.head = fast
+                            .predictor
+                            .first()
+                            .map(|b| Arc::new(predictor::shared_anchor_head(b, &z[..d])));
                     }
-                    Some(cache.kv.clone())
+                    (fast.state.is_some().then(|| cache.kv.clone()), cache.head.clone())
                 } else {
-                    None
+                    (None, None)
                 };
                 let mut prefixes = self.prefixes.lock().unwrap_or_else(|e| e.into_inner());
                 let prefixes = split_rows(grow(&mut prefixes, batch * w * d), &shares, w * d);
@@ -241,6 +251,7 @@ impl Engine {
                         self.fast_task(
                             fast,
                             cache.as_deref(),
+                            head.as_deref(),
                             zc,
                             shared,
                             bc,
@@ -272,12 +283,14 @@ impl Engine {
     /// One Fast-LeWM task, end to end: `c` candidates' prefixes in chunks of PREFIX_CHUNK,
     /// then the predictor on all of their rows. `cache`: the shared anchor's state-token
     /// keys/values (else they are computed per chunk from `z`, one anchor per candidate, or the
-    /// one shared row). `prefixes` and `out` are the task's `[c, outputs.len(), D]`.
+    /// one shared row); `head`: the predictor's first modulation head folded for a shared
+    /// anchor. `prefixes` and `out` are the task's `[c, outputs.len(), D]`.
     #[allow(clippy::too_many_arguments)]
     fn fast_task(
         &self,
         fast: &FastLewmWeights,
         cache: Option<&[f32]>,
+        head: Option<&Dense>,
         z: &[f32],
         shared: bool,
         blocks: &[f32],
@@ -319,7 +332,7 @@ impl Engine {
             let cand = r / w;
             zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
         }
-        predictor::run(&fast.predictor, d, prefixes, out, s);
+        predictor::run(&fast.predictor, head, d, prefixes, out, s);
     }
 }
 

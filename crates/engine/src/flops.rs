@@ -4,7 +4,8 @@
 //! is left out; it is O(rows x width), two orders below the products.
 //!
 //! Two counts: `executed`, what this engine runs (modulation once per action, the growing
-//! window's keys/values reused, the shared state token once per plan, the last layer only for
+//! window's keys/values reused, the shared state token once per plan, Fast-LeWM's first
+//! modulation head folded with the shared anchor, the last layer only for
 //! the last token; for the planner's cost, Fast-LeWM's last prefix layer past its keys/values
 //! and its predictor on the last prefix only), and
 //! `reference`, what the burn forward runs for the same result.
@@ -78,8 +79,10 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
             let prefix_exec = depth * (layer(m) + attn(state, m)) + last_layer(state, m, false);
             let prefix_ref = depth * (layer(m + state) + attn(0, m + state)) + last_layer(0, m + state, true);
             let state_ref = state as f64 * (mm(1, f.state_hidden, d) + mm(1, d, f.state_hidden));
+            // The shared anchor folds the first block's scale and shift into one D-wide head.
+            let folded = mm(rows, d, f.modulation_hidden);
             (
-                act_exec + prefix_exec + predictor(rows),
+                act_exec + prefix_exec + predictor(rows) - folded,
                 act_ref + state_ref + prefix_ref + predictor(rows),
             )
         }
@@ -130,7 +133,12 @@ mod tests {
         let action = 5.0 * 2.0 * (10.0 * 768.0 + 768.0 * 192.0);
         let prefix_layer = 5.0 * 2.0 * (192.0 * 576.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0);
         let attn = 4.0 * 192.0 * (2.0 + 3.0 + 4.0 + 5.0 + 6.0);
-        assert_eq!(f.executed, predictor + action + 3.0 * (prefix_layer + attn));
+        // The first block's modulation head, folded for the shared anchor: 384 outputs, not 576.
+        let folded = 2.0 * 768.0 * 192.0;
+        assert_eq!(
+            f.executed,
+            predictor - 5.0 * folded + action + 3.0 * (prefix_layer + attn)
+        );
         assert!(f.reference > f.executed);
         // LeWM's reference runs 1 + 2 + 3 + 3 + 3 window tokens, the engine 1 + 1 + 1 + 3 + 3.
         let l = ModelConfig::preset("paper", ModelKind::Lewm, 2).unwrap();
@@ -147,7 +155,7 @@ mod tests {
             2.0 * (5.0 * 192.0 * 384.0 + 192.0 * 192.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * 6.0;
         assert_eq!(
             p.executed,
-            predictor / 5.0 + action + 2.0 * (prefix_layer + attn) + last_layer
+            predictor / 5.0 - folded + action + 2.0 * (prefix_layer + attn) + last_layer
         );
         let skipped = 2.0 * 5.0 * (192.0 * 192.0 + 2.0 * 192.0 * 768.0) + 4.0 * 192.0 * (1.0 + 2.0 + 3.0 + 4.0 + 5.0);
         assert_eq!(p.reference, f.reference - predictor * 4.0 / 5.0 - skipped);

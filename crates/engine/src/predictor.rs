@@ -11,35 +11,82 @@
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::Activation;
 use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
-use crate::norm::modulated_row;
+use crate::norm::{layer_norm, modulated_row};
 use crate::scratch::{Scratch, grow};
+use crate::weights::Dense;
 
 /// Epsilon of the predictor's parameter-free LayerNorm.
 const ADALN_EPS: f32 = 1e-6;
 
+/// The first block's modulation head for an anchor `z` shared by every row, giving the MLP's
+/// input and the gate (`[.., 2D]`) instead of shift, scale and gate (`[.., 3D]`).
+///
+/// Why: with `a = norm(z)` the same for every candidate, the modulated input
+/// `a (1 + scale) + shift` is itself affine in the modulation hidden layer `h`:
+/// `h (Ws diag(a) + Wt) + a (1 + bs) + bt`. One `[hidden, D]` product then replaces the two
+/// that gave scale and shift, and the norm and modulation pass go (~1% of a Fast-LeWM plan's
+/// FLOPs). Made once per anchor, i.e. once per plan.
+pub fn shared_anchor_head(block: &ModulatedBlockWeights, z: &[f32]) -> Dense {
+    let m = &block.mod_fc2;
+    let d = z.len();
+    assert_eq!(m.d_out, 3 * d, "predictor: modulation head width");
+    let mut a = vec![0f32; d];
+    layer_norm(z, d, ADALN_EPS, &mut a);
+    let mut w = Vec::with_capacity(m.d_in * 2 * d);
+    for row in m.w.chunks_exact(m.d_out) {
+        let (shift, scale, gate) = (&row[..d], &row[d..2 * d], &row[2 * d..]);
+        w.extend(a.iter().zip(scale).zip(shift).map(|((a, sc), sh)| a * sc + sh));
+        w.extend_from_slice(gate);
+    }
+    let (shift, scale, gate) = (&m.b[..d], &m.b[d..2 * d], &m.b[2 * d..]);
+    let mut b: Vec<f32> = a
+        .iter()
+        .zip(scale)
+        .zip(shift)
+        .map(|((a, sc), sh)| a * (1.0 + sc) + sh)
+        .collect();
+    b.extend_from_slice(gate);
+    Dense::new(w, b, m.d_in, 2 * d)
+}
+
 /// The predictor on one task's rows: `prefixes` `[rows, D]` are the prefix encoder's outputs in
 /// the form the modulation heads read (normed, SiLU'd); `z` `[rows, D]` is the residual stream,
 /// each row's anchor latent on entry and its predicted latent on return. Block by block in row
-/// tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache.
-pub fn run(blocks: &[ModulatedBlockWeights], d: usize, prefixes: &[f32], z: &mut [f32], s: &mut Scratch) {
+/// tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache. `first`:
+/// the first block's [`shared_anchor_head`] when every row starts at the same anchor.
+pub fn run(
+    blocks: &[ModulatedBlockWeights],
+    first: Option<&Dense>,
+    d: usize,
+    prefixes: &[f32],
+    z: &mut [f32],
+    s: &mut Scratch,
+) {
     let rows = z.len() / d;
-    for b in blocks {
+    for (i, b) in blocks.iter().enumerate() {
+        let folded = first.filter(|_| i == 0);
+        let head = folded.unwrap_or(&b.mod_fc2);
+        let width = head.d_out;
         let hidden_len = ROW_TILE * b.fc1.d_out.max(b.mod_fc1.d_out);
         for (start, n) in row_tiles(rows) {
-            let m = grow(&mut s.d, n * 3 * d);
+            let m = grow(&mut s.d, n * width);
             let hidden = grow(&mut s.e, hidden_len);
             let p = &prefixes[start * d..(start + n) * d];
-            mlp(p, n, &b.mod_fc1, Activation::Silu, &b.mod_fc2, hidden, m);
+            mlp(p, n, &b.mod_fc1, Activation::Silu, head, hidden, m);
             let zt = &mut z[start * d..(start + n) * d];
             let u = grow(&mut s.g, n * d);
-            for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(3 * d)).zip(u.chunks_exact_mut(d)) {
-                modulated_row(zi, &mi[..d], &mi[d..2 * d], ADALN_EPS, ui);
+            for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(width)).zip(u.chunks_exact_mut(d)) {
+                if folded.is_some() {
+                    ui.copy_from_slice(&mi[..d]);
+                } else {
+                    modulated_row(zi, &mi[..d], &mi[d..2 * d], ADALN_EPS, ui);
+                }
             }
             let y = grow(&mut s.f, n * d);
             let hidden = grow(&mut s.e, hidden_len);
             gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y);
-            for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(3 * d)).zip(y.chunks_exact(d)) {
-                let gate = &mi[2 * d..];
+            for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(width)).zip(y.chunks_exact(d)) {
+                let gate = &mi[width - d..];
                 zi.iter_mut().zip(gate).zip(yi).for_each(|((z, g), y)| *z += g * y);
             }
         }
