@@ -36,6 +36,27 @@ pub fn attend_one<'a>(
 ) {
     assert!((1..=MAX_KEYS).contains(&n), "attention over {n} keys");
     #[cfg(target_arch = "x86_64")]
+    if has_fma() && head_dim.is_multiple_of(16) && heads <= MAX_HEADS {
+        let width = heads * head_dim;
+        assert!(
+            q.len() >= width && ctx.len() >= width,
+            "attention: query or context narrower than the heads"
+        );
+        let mut keys = [std::ptr::null(); MAX_KEYS];
+        let mut values = [std::ptr::null(); MAX_KEYS];
+        for j in 0..n {
+            let (k, v) = kv(j);
+            assert!(
+                k.len() >= width && v.len() >= width,
+                "attention: key {j} narrower than the heads"
+            );
+            (keys[j], values[j]) = (k.as_ptr(), v.as_ptr());
+        }
+        // SAFETY: the CPU has AVX-512F; q, ctx and every key/value row hold `width` floats.
+        unsafe { simd::attend_one(q.as_ptr(), heads, head_dim, &keys[..n], &values[..n], ctx.as_mut_ptr()) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if has_fma() {
         // SAFETY: the CPU has the features the function was compiled for.
         unsafe { attend_one_fma(q, heads, head_dim, n, kv, ctx) };
@@ -62,6 +83,69 @@ fn attend_one_fma<'a>(
     ctx: &mut [f32],
 ) {
     attend_one_body(q, heads, head_dim, n, kv, ctx);
+}
+
+/// [`attend_one`] with 16-lane heads: each score a chain of FMAs and a tree reduction (the
+/// portable body sums its 16 partial lanes one after another, and LLVM may not reassociate
+/// them), each context vector accumulated in a register over the keys.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    use super::{MAX_HEADS, MAX_KEYS};
+
+    /// # Safety
+    /// AVX-512F present; `q`, `ctx` and every row of `keys`/`values` hold `heads * head_dim`
+    /// floats; `head_dim` is a multiple of 16; 1 <= keys.len() == values.len() <= MAX_KEYS,
+    /// heads <= MAX_HEADS.
+    #[target_feature(enable = "avx512f,fma")]
+    pub unsafe fn attend_one(
+        q: *const f32,
+        heads: usize,
+        head_dim: usize,
+        keys: &[*const f32],
+        values: &[*const f32],
+        ctx: *mut f32,
+    ) {
+        let n = keys.len();
+        let scale = 1.0 / (head_dim as f32).sqrt();
+        let hv = head_dim / 16;
+        let mut w = [0f32; MAX_HEADS * MAX_KEYS];
+        let w = &mut w[..heads * n];
+        for (j, &k) in keys.iter().enumerate() {
+            for h in 0..heads {
+                let mut acc = _mm512_setzero_ps();
+                for v in 0..hv {
+                    let o = (h * hv + v) * 16;
+                    // SAFETY: o + 16 <= heads * head_dim.
+                    acc = unsafe { _mm512_fmadd_ps(_mm512_loadu_ps(q.add(o)), _mm512_loadu_ps(k.add(o)), acc) };
+                }
+                w[h * n + j] = _mm512_reduce_add_ps(acc) * scale;
+            }
+        }
+        for row in w.chunks_exact_mut(n) {
+            let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s));
+            row.iter_mut().for_each(|s| *s -= max);
+        }
+        crate::gelu::exp_slice(w);
+        for row in w.chunks_exact_mut(n) {
+            let inv = 1.0 / row.iter().sum::<f32>();
+            row.iter_mut().for_each(|s| *s *= inv);
+        }
+        for h in 0..heads {
+            let p = &w[h * n..(h + 1) * n];
+            for v in 0..hv {
+                let o = (h * hv + v) * 16;
+                let mut acc = _mm512_setzero_ps();
+                for (&pj, &vj) in p.iter().zip(values) {
+                    // SAFETY: as above.
+                    acc = unsafe { _mm512_fmadd_ps(_mm512_set1_ps(pj), _mm512_loadu_ps(vj.add(o)), acc) };
+                }
+                // SAFETY: as above.
+                unsafe { _mm512_storeu_ps(ctx.add(o), acc) };
+            }
+        }
+    }
 }
 
 #[inline(always)]
@@ -182,5 +266,70 @@ fn attend_all_body(
             ld,
             1,
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 4.0
+            })
+            .collect()
+    }
+
+    /// Softmax attention of one query per head, in f64.
+    fn naive(q: &[f32], keys: &[Vec<f32>], vals: &[Vec<f32>], heads: usize, hd: usize) -> Vec<f64> {
+        let mut out = vec![0f64; heads * hd];
+        for h in 0..heads {
+            let span = h * hd..(h + 1) * hd;
+            let s: Vec<f64> = keys
+                .iter()
+                .map(|k| {
+                    let dot: f64 = span.clone().map(|i| q[i] as f64 * k[i] as f64).sum();
+                    dot / (hd as f64).sqrt()
+                })
+                .collect();
+            let max = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = s.iter().map(|v| (v - max).exp()).collect();
+            let total: f64 = e.iter().sum();
+            for (p, v) in e.iter().zip(vals) {
+                for i in span.clone() {
+                    out[i] += p / total * v[i] as f64;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn one_query_matches_a_naive_softmax_for_vector_and_odd_head_widths() {
+        // 32 and 64 take the 16-lane path on AVX-512 machines, 24 and 8 the portable body.
+        for (heads, hd) in [(6, 32), (16, 64), (3, 24), (5, 8)] {
+            for n in [1, 2, 6, 7, MAX_KEYS] {
+                let w = heads * hd;
+                let q = values(w, (heads * hd + n) as u64);
+                let keys: Vec<Vec<f32>> = (0..n).map(|j| values(w, 100 + j as u64)).collect();
+                let vals: Vec<Vec<f32>> = (0..n).map(|j| values(w, 200 + j as u64)).collect();
+                let mut ctx = vec![f32::NAN; w];
+                attend_one(&q, heads, hd, n, |j| (&keys[j][..], &vals[j][..]), &mut ctx);
+                let want = naive(&q, &keys, &vals, heads, hd);
+                for (i, (g, r)) in ctx.iter().zip(&want).enumerate() {
+                    assert!(
+                        (*g as f64 - r).abs() < 2e-5,
+                        "{heads} x {hd}, {n} keys, [{i}]: {g} vs {r}"
+                    );
+                }
+            }
+        }
     }
 }
