@@ -1,9 +1,13 @@
 //! Row-wise normalisations over the last dimension: LayerNorm (biased variance, as burn) with an
 //! optional affine, and the DiT `modulate(LN(x), shift, scale) = LN(x) (1 + scale) + shift` in the
 //! same pass.
+//!
+//! Each runs its body compiled for AVX-512 where the CPU has it (the crate is built for the
+//! baseline x86-64, where these loops get 4-lane SSE), and sums in a tree over 16 lanes (a
+//! plain sum of the lanes is a chain LLVM may not reassociate).
 
 /// Mean and biased variance of a row, summed in 16 independent lanes so it vectorises.
-#[inline]
+#[inline(always)]
 fn mean_var(x: &[f32]) -> (f32, f32) {
     let n = x.len() as f32;
     let sum = lane_sum(x, |v| v);
@@ -22,11 +26,57 @@ fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
             *a += f(*v);
         }
     }
-    acc.iter().sum::<f32>() + rest.iter().map(|v| f(*v)).sum::<f32>()
+    let mut half = 8;
+    while half > 0 {
+        let (lo, hi) = acc.split_at_mut(half);
+        lo.iter_mut().zip(&hi[..half]).for_each(|(a, b)| *a += b);
+        half /= 2;
+    }
+    acc[0] + rest.iter().map(|v| f(*v)).sum::<f32>()
 }
 
-/// `out = (x - mean) / sqrt(var + eps)` per row of width `d` (no affine).
-pub fn layer_norm(x: &[f32], d: usize, eps: f32, out: &mut [f32]) {
+/// Whether the bodies below may run compiled for AVX-512 (checked once, then a cached load).
+#[inline]
+fn wide() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Defines `pub fn $name` running `$body` through an AVX-512 build of it when the CPU has one.
+macro_rules! dispatched {
+    ($(#[$doc:meta])* $name:ident, $wide:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        pub fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if wide() {
+                // SAFETY: the CPU has the features `$wide` is compiled for.
+                unsafe { $wide($($arg),*) };
+                return;
+            }
+            $body($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx512vl,fma")]
+        fn $wide($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+    };
+}
+
+dispatched!(
+    /// `out = (x - mean) / sqrt(var + eps)` per row of width `d` (no affine).
+    layer_norm, layer_norm_wide, layer_norm_body, (x: &[f32], d: usize, eps: f32, out: &mut [f32])
+);
+
+#[inline(always)]
+fn layer_norm_body(x: &[f32], d: usize, eps: f32, out: &mut [f32]) {
     for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
         let (mean, var) = mean_var(row);
         let inv = 1.0 / (var + eps).sqrt();
@@ -34,8 +84,14 @@ pub fn layer_norm(x: &[f32], d: usize, eps: f32, out: &mut [f32]) {
     }
 }
 
-/// LayerNorm with affine: `out = norm(x) * gamma + beta`.
-pub fn layer_norm_affine(x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: f32, out: &mut [f32]) {
+dispatched!(
+    /// LayerNorm with affine: `out = norm(x) * gamma + beta`.
+    layer_norm_affine, layer_norm_affine_wide, layer_norm_affine_body,
+    (x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: f32, out: &mut [f32])
+);
+
+#[inline(always)]
+fn layer_norm_affine_body(x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: f32, out: &mut [f32]) {
     for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
         let (mean, var) = mean_var(row);
         let inv = 1.0 / (var + eps).sqrt();
@@ -45,9 +101,14 @@ pub fn layer_norm_affine(x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: 
     }
 }
 
-/// One row: `out = norm(x) * (1 + scale) + shift`.
-#[inline]
-pub fn modulated_row(x: &[f32], shift: &[f32], scale: &[f32], eps: f32, out: &mut [f32]) {
+dispatched!(
+    /// One row: `out = norm(x) * (1 + scale) + shift`.
+    modulated_row, modulated_row_wide, modulated_row_body,
+    (x: &[f32], shift: &[f32], scale: &[f32], eps: f32, out: &mut [f32])
+);
+
+#[inline(always)]
+fn modulated_row_body(x: &[f32], shift: &[f32], scale: &[f32], eps: f32, out: &mut [f32]) {
     let (mean, var) = mean_var(x);
     let inv = 1.0 / (var + eps).sqrt();
     for (((o, v), sh), sc) in out.iter_mut().zip(x).zip(shift).zip(scale) {
