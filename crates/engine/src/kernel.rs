@@ -8,7 +8,8 @@
 //!
 //! Blocking, for the dynamics' shapes (a few hundred rows, K = 192 .. 2048, N = 192 .. 2048):
 //! K in blocks of `KC` so one panel block (`KC x NR`, 32 KiB) stays in L1 while every row tile
-//! of the call streams past it (KC = 192 or 256 measured 5% slower in `kernel_bench`). Each
+//! of the call streams past it (KC = 192 or 256 at every depth measured 5% slower in `kernel_bench`;
+//! a product no deeper than `ONE_BLOCK` runs as one block). Each
 //! step of the kernel reads the panel and broadcasts straight from the rows of `x` (packing `x`
 //! as well measured slower: it is read only `N / NR` times). The bias initialises the
 //! accumulators of the first k-block; later blocks add onto `y`. While one panel block
@@ -28,6 +29,11 @@ use crate::packed::{NR, PackedMatrix};
 pub const MR: usize = 6;
 /// Depth of one k-block.
 pub const KC: usize = 128;
+/// Deepest product run as a single k-block: the latent width, 192. Its 48 KiB panel block
+/// overfills L1 a little, but split as 128 + 64 the short block paid a whole pass of loading
+/// and storing the accumulators for half the work (in-process A/B, bitwise the same latents:
+/// LeWM 3% less time per call, Fast-LeWM the same; `kernel_bench` K = 192 shapes +2-5%).
+const ONE_BLOCK: usize = 192;
 
 /// How a product's accumulators start.
 #[derive(Clone, Copy, Debug)]
@@ -172,7 +178,7 @@ mod avx512 {
 
     use std::ops::Range;
 
-    use super::{KC, MR, Start};
+    use super::{KC, MR, ONE_BLOCK, Start};
     use crate::gelu::{Activation, wide};
     use crate::packed::{NR, PackedMatrix};
     /// AVX-512 registers per panel row.
@@ -200,8 +206,9 @@ mod avx512 {
         let (p0, p1) = (cols.start / NR, cols.end.div_ceil(NR));
         let yp = y.as_mut_ptr();
         let tiles = rows.div_ceil(MR);
-        for k0 in ks.clone().step_by(KC) {
-            let kc = KC.min(ks.end - k0);
+        let kcb = if ks.len() <= ONE_BLOCK { ks.len() } else { KC };
+        for k0 in ks.clone().step_by(kcb) {
+            let kc = kcb.min(ks.end - k0);
             for p in p0..p1 {
                 let c0 = p * NR;
                 let width = NR.min(cols.end - c0);
@@ -212,13 +219,13 @@ mod avx512 {
                     _ => None,
                 };
                 // The activation once the sums are complete: after the last k-block.
-                let act = if k0 + KC >= ks.end { act } else { None };
+                let act = if k0 + kcb >= ks.end { act } else { None };
                 // The block the next pass needs: fetched into L2 a slice per row tile while
                 // this one computes (from L3 the first tile would otherwise wait on it).
                 let next = if p + 1 < p1 {
                     Some(w.block(p + 1, k0, kc))
-                } else if k0 + KC < ks.end {
-                    Some(w.block(p0, k0 + KC, KC.min(ks.end - k0 - KC)))
+                } else if k0 + kcb < ks.end {
+                    Some(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb)))
                 } else {
                     None
                 };
