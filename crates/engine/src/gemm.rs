@@ -8,7 +8,8 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 use crate::bf16::{self, Precision};
-use crate::kernel::{MR, Start, matmul_bias, matmul_part};
+use crate::kernel::{MR, Start, first_block, matmul_bias, matmul_part, set_then, take_then, then_prefetch};
+use crate::packed::NR;
 
 use crate::gelu::Activation;
 use crate::weights::Dense;
@@ -69,6 +70,14 @@ pub fn linear_part(
         }
     } else {
         matmul_part(x, rows, ldx, layer.packed(), cols, ks, start, act, y, ldy);
+    }
+}
+
+/// Tells this thread's next product (an MLP: its last) that `layer`'s columns from `col` (a
+/// panel boundary) over inputs `ks` are read right after it ([`then_prefetch`]); fp32 only.
+pub fn read_next(layer: &Dense, col: usize, ks: Range<usize>) {
+    if !(bf16::current() == Precision::Bf16 && bf16::amx_available()) {
+        then_prefetch(first_block(layer.packed(), &(col..col + NR), &ks));
     }
 }
 
@@ -142,14 +151,26 @@ pub fn mlp(x: &[f32], rows: usize, fc1: &Dense, act: Activation, fc2: &Dense, hi
     let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
     let step = HIDDEN_STEP.min(h).max(1);
     let tile = MLP_TILE.min(hidden.len() / step).max(1);
-    for (start, r) in tiles_of(rows, tile) {
+    // What follows the whole MLP, if the caller said (see `kernel::then_prefetch`).
+    let after = take_then();
+    let tiles = rows.div_ceil(tile).max(1);
+    for (ti, (start, r)) in tiles_of(rows, tile).enumerate() {
         let (xt, yt) = (&x[start * d..(start + r) * d], &mut y[start * o..(start + r) * o]);
         for h0 in (0..h).step_by(step) {
             let hs = h0..(h0 + step).min(h);
             let w = hs.len();
             let hid = &mut hidden[..r * w];
+            read_next(fc2, 0, hs.clone());
             linear_part(xt, r, d, fc1, hs.clone(), 0..d, Start::Bias(&fc1.b), Some(act), hid, w);
             let start = if h0 == 0 { Start::Bias(&fc2.b) } else { Start::Add };
+            // Next: fc1's next step, the next tile's first, or whatever follows the MLP.
+            if h0 + step < h {
+                read_next(fc1, h0 + step, 0..d);
+            } else if ti + 1 < tiles {
+                read_next(fc1, 0, 0..d);
+            } else {
+                set_then(after);
+            }
             linear_part(hid, r, w, fc2, 0..o, hs, start, None, yt, o);
         }
     }

@@ -20,6 +20,7 @@
 //! stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s). Edge columns are
 //! masked, edge rows use a narrower tile of the same kernel.
 
+use std::cell::Cell;
 use std::ops::Range;
 
 use crate::gelu::Activation;
@@ -102,6 +103,38 @@ pub fn matmul_part(
     if let Some(act) = act {
         act.rows(y, rows, n, ldy);
     }
+}
+
+thread_local! {
+    /// The first panel block of what this thread reads after its next product, if known.
+    static THEN: Cell<Option<(*const f32, usize)>> = const { Cell::new(None) };
+}
+
+/// The first panel block a product over columns `cols` and inputs `ks` of `w` reads.
+pub fn first_block<'a>(w: &'a PackedMatrix, cols: &Range<usize>, ks: &Range<usize>) -> &'a [f32] {
+    let kcb = if ks.len() <= ONE_BLOCK { ks.len() } else { KC };
+    w.block(cols.start / NR, ks.start, kcb.min(ks.len()))
+}
+
+/// Tells this thread's next product (or [`crate::gemm::mlp`], its last product) that `block`
+/// is read right after it: its last pass then prefetches `block` into L2 with its own next
+/// blocks, so the following product's first tiles do not wait on L3. Products follow each other
+/// through ~30 MiB of weights per plan iteration; hinted between the products of a blocked MLP
+/// and the predictor's MLPs, a Fast-LeWM call measured 0.9-2.4% faster (in-process A/B, 80
+/// calls each way, 3 runs; LeWM within noise). Only an address to prefetch: a hint that is
+/// stale or never used costs a wasted fetch.
+pub fn then_prefetch(block: &[f32]) {
+    THEN.with(|t| t.set(Some((block.as_ptr(), block.len()))));
+}
+
+/// The pending [`then_prefetch`] hint, cleared.
+pub(crate) fn take_then() -> Option<(*const f32, usize)> {
+    THEN.with(Cell::take)
+}
+
+/// Re-arms a hint taken with [`take_then`] (an MLP passes its caller's on to its last product).
+pub(crate) fn set_then(hint: Option<(*const f32, usize)>) {
+    THEN.with(|t| t.set(hint));
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -207,6 +240,8 @@ mod avx512 {
         let yp = y.as_mut_ptr();
         let tiles = rows.div_ceil(MR);
         let kcb = if ks.len() <= ONE_BLOCK { ks.len() } else { KC };
+        // After the last pass: the next product's first block, where the caller said.
+        let then = super::take_then();
         for k0 in ks.clone().step_by(kcb) {
             let kc = kcb.min(ks.end - k0);
             for p in p0..p1 {
@@ -223,25 +258,22 @@ mod avx512 {
                 // The block the next pass needs: fetched into L2 a slice per row tile while
                 // this one computes (from L3 the first tile would otherwise wait on it).
                 let next = if p + 1 < p1 {
-                    Some(w.block(p + 1, k0, kc))
+                    Some(w.block(p + 1, k0, kc)).map(|b| (b.as_ptr(), b.len()))
                 } else if k0 + kcb < ks.end {
-                    Some(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb)))
+                    Some(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb))).map(|b| (b.as_ptr(), b.len()))
                 } else {
-                    None
+                    then
                 };
-                let lines = next.map_or(0, |b| b.len() / 16);
+                let lines = next.map_or(0, |(_, len)| len / 16);
                 let per_tile = lines.div_ceil(tiles);
                 for (ti, t0) in (0..rows).step_by(MR).enumerate() {
                     // This tile's slice of the next block, issued through its k-loop (a burst
                     // of ~40 prefetches at the tile's start stalled on the fill buffers).
                     let pf = match next {
-                        Some(nb) => {
+                        Some((nb, _)) => {
                             let first = (ti * per_tile).min(lines);
-                            // SAFETY: first * 16 <= nb.len().
-                            (
-                                unsafe { nb.as_ptr().add(first * 16) },
-                                ((ti + 1) * per_tile).min(lines) - first,
-                            )
+                            // first * 16 <= the block's length.
+                            (nb.wrapping_add(first * 16), ((ti + 1) * per_tile).min(lines) - first)
                         }
                         None => (std::ptr::null(), 0),
                     };

@@ -10,7 +10,7 @@
 
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::Activation;
-use crate::gemm::{ROW_TILE, gelu_mlp, mlp, row_tiles};
+use crate::gemm::{ROW_TILE, gelu_mlp, mlp, read_next, row_tiles};
 use crate::norm::{layer_norm, modulated_row};
 use crate::scratch::{Scratch, grow};
 use crate::weights::Dense;
@@ -68,7 +68,10 @@ pub fn run(
         let head = folded.unwrap_or(&b.mod_fc2);
         let width = head.d_out;
         let hidden_len = ROW_TILE * b.fc1.d_out.max(b.mod_fc1.d_out);
-        for (start, n) in row_tiles(rows) {
+        let tiles = row_tiles(rows).count();
+        for (ti, (start, n)) in row_tiles(rows).enumerate() {
+            // Each MLP's last product prefetches the first weights of what follows it.
+            read_next(&b.fc1, 0, 0..d);
             let m = grow(&mut s.d, n * width);
             let hidden = grow(&mut s.e, hidden_len);
             let p = &prefixes[start * d..(start + n) * d];
@@ -84,6 +87,11 @@ pub fn run(
             }
             let y = grow(&mut s.f, n * d);
             let hidden = grow(&mut s.e, hidden_len);
+            match (ti + 1 < tiles, blocks.get(i + 1)) {
+                (true, _) => read_next(&b.mod_fc1, 0, 0..d),
+                (false, Some(next)) => read_next(&next.mod_fc1, 0, 0..d),
+                (false, None) => {}
+            }
             gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y);
             for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(width)).zip(y.chunks_exact(d)) {
                 let gate = &mi[width - d..];
