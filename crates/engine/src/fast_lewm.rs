@@ -14,7 +14,7 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear};
+use crate::gemm::{ROW_TILE, gelu_mlp, linear, read_next};
 use crate::norm::{layer_norm, layer_norm_affine};
 use crate::scratch::{Scratch, grow};
 use crate::transformer::PreNormBlock;
@@ -235,13 +235,18 @@ impl FastLewmWeights {
             match self.last_qkv_split.as_deref() {
                 Some((q, kv)) if last && w < h => {
                     // Keys/values of every token; queries of the wanted prefixes alone.
+                    read_next(q, 0, 0..d);
                     linear(normed, rows, d, kv, &mut qkv[inner..], 3 * inner, Parallelism::None);
                     for &j in outputs {
                         let y = &mut qkv[j * 3 * inner..];
+                        read_next(&b.out, 0, 0..inner);
                         linear(&normed[j * d..], c, h * d, q, y, h * 3 * inner, Parallelism::None);
                     }
                 }
-                _ => linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None),
+                _ => {
+                    read_next(&b.out, 0, 0..inner);
+                    linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None)
+                }
             }
             let ctx = grow(&mut s.d, rows * inner);
             for cand in 0..c {
@@ -289,9 +294,16 @@ impl FastLewmWeights {
             let x = &mut x[..rows * d];
             let normed = &mut normed[..rows * d];
             let hbuf = grow(&mut s.f, rows * d);
+            read_next(&b.fc1, 0, 0..d);
             linear(ctx, rows, inner, &b.out, hbuf, d, Parallelism::None);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
             layer_norm(x, d, b.eps, normed);
+            // The next layer's first product (its keys/values when its queries are split off).
+            match (self.prefix.get(l + 1), self.last_qkv_split.as_deref()) {
+                (Some(_), Some((_, kv))) if l + 2 == self.prefix.len() && w < h => read_next(kv, 0, 0..d),
+                (Some(next), _) => read_next(&next.qkv, 0, 0..d),
+                (None, _) => {}
+            }
             gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf);
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
