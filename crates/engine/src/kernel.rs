@@ -119,10 +119,10 @@ pub fn first_block<'a>(w: &'a PackedMatrix, cols: &Range<usize>, ks: &Range<usiz
 /// Tells this thread's next product (or [`crate::gemm::mlp`], its last product) that `block`
 /// is read right after it: its last pass then prefetches `block` into L2 with its own next
 /// blocks, so the following product's first tiles do not wait on L3. Products follow each other
-/// through ~30 MiB of weights per plan iteration; hinted between the products of a blocked MLP
-/// and the predictor's MLPs, a Fast-LeWM call measured 0.9-2.4% faster (in-process A/B, 80
-/// calls each way, 3 runs; LeWM within noise). Only an address to prefetch: a hint that is
-/// stale or never used costs a wasted fetch.
+/// through ~30 MiB of weights per plan iteration (LeWM's ~70). Every product of the dynamics
+/// hints its successor: in-process A/B against no hints, 3 runs each, Fast-LeWM 0.5-3.9% and
+/// LeWM 1.8-3.1% less time per call. Only an address to prefetch: a hint that is stale or
+/// never used costs a wasted fetch.
 pub fn then_prefetch(block: &[f32]) {
     THEN.with(|t| t.set(Some((block.as_ptr(), block.len()))));
 }

@@ -27,7 +27,7 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear, linear_part};
+use crate::gemm::{ROW_TILE, gelu_mlp, linear, linear_part, read_next};
 use crate::kernel::Start;
 use crate::norm::{layer_norm, modulated_row};
 use crate::packed::NR;
@@ -256,6 +256,7 @@ impl LewmWeights {
                     } else {
                         (&mut kv[kv0 + 2 * g * gw..], cache_stride)
                     };
+                    read_next(&b.q, qc.start, 0..d);
                     linear_part(
                         u,
                         kv_rows,
@@ -268,6 +269,7 @@ impl LewmWeights {
                         kv_out,
                         kv_stride,
                     );
+                    read_next(&b.out, 0, qc.clone());
                     linear_part(
                         &u[q_off..],
                         rows,
@@ -302,6 +304,11 @@ impl LewmWeights {
                         );
                     }
                     let start = if g == 0 { Start::Bias(&b.out.b) } else { Start::Add };
+                    if (g + 1) * gw < inner {
+                        read_next(&b.kv, 2 * (g + 1) * gw, 0..d);
+                    } else {
+                        read_next(&b.fc1, 0, 0..d);
+                    }
                     linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, None, y, d);
                 }
                 for r in 0..rows {
@@ -324,6 +331,10 @@ impl LewmWeights {
                     );
                 }
                 layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
+                match self.blocks.get(l + 1) {
+                    Some(next) => read_next(&next.kv, 0, 0..d),
+                    None => read_next(&self.pred_proj.fc1, 0, 0..d),
+                }
                 gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y);
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
@@ -339,6 +350,9 @@ impl LewmWeights {
             debug_assert_eq!(rows_now, c);
             layer_norm(&x[..c * d], d, NORM_EPS as f32, &mut u[..c * d]);
             let p = &self.pred_proj;
+            if let Some(first) = self.blocks.first().filter(|_| len < m) {
+                read_next(&first.kv, 0, 0..d);
+            }
             gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y);
             for cand in 0..c {
                 out[(cand * m + len - 1) * d..(cand * m + len) * d].copy_from_slice(&y[cand * d..(cand + 1) * d]);
