@@ -123,15 +123,7 @@ mod simd {
                 w[h * n + j] = _mm512_reduce_add_ps(acc) * scale;
             }
         }
-        for row in w.chunks_exact_mut(n) {
-            let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s));
-            row.iter_mut().for_each(|s| *s -= max);
-        }
-        crate::gelu::exp_slice(w);
-        for row in w.chunks_exact_mut(n) {
-            let inv = 1.0 / row.iter().sum::<f32>();
-            row.iter_mut().for_each(|s| *s *= inv);
-        }
+        super::softmax_rows(w, n);
         for h in 0..heads {
             let p = &w[h * n..(h + 1) * n];
             for v in 0..hv {
@@ -145,6 +137,21 @@ mod simd {
                 unsafe { _mm512_storeu_ps(ctx.add(o), acc) };
             }
         }
+    }
+}
+
+/// Softmax over each row of `n` scores in `w` (one row per head), the exponentials as one
+/// vector pass over all of them.
+#[inline(always)]
+fn softmax_rows(w: &mut [f32], n: usize) {
+    for row in w.chunks_exact_mut(n) {
+        let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s));
+        row.iter_mut().for_each(|s| *s -= max);
+    }
+    crate::gelu::exp_slice(w);
+    for row in w.chunks_exact_mut(n) {
+        let inv = 1.0 / row.iter().sum::<f32>();
+        row.iter_mut().for_each(|s| *s *= inv);
     }
 }
 
@@ -169,15 +176,7 @@ fn attend_one_body<'a>(
             w[h * n + j] = dot(&q[span.clone()], &k[span]) * scale;
         }
     }
-    for row in w.chunks_exact_mut(n) {
-        let max = row.iter().fold(f32::NEG_INFINITY, |m, s| m.max(*s));
-        row.iter_mut().for_each(|s| *s -= max);
-    }
-    crate::gelu::exp_slice(w);
-    for row in w.chunks_exact_mut(n) {
-        let inv = 1.0 / row.iter().sum::<f32>();
-        row.iter_mut().for_each(|s| *s *= inv);
-    }
+    softmax_rows(w, n);
     ctx.fill(0.0);
     for j in 0..n {
         let v = kv(j).1;
