@@ -367,8 +367,9 @@ mod avx512 {
         while kk + GROUP <= kc {
             for _ in 0..per_group {
                 if issued < lines {
-                    // SAFETY: issued < lines; a prefetch never faults anyway.
-                    unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(issued * 16).cast()) };
+                    // A prefetch never faults; `wrapping_add`, as a hint's block may be one a
+                    // caller named for a product that never came.
+                    _mm_prefetch::<_MM_HINT_T1>(pf.wrapping_add(issued * 16).cast());
                     issued += 1;
                 }
             }
@@ -382,8 +383,7 @@ mod avx512 {
             kk += 1;
         }
         for line in issued..lines {
-            // SAFETY: as above.
-            unsafe { _mm_prefetch::<_MM_HINT_T1>(pf.add(line * 16).cast()) };
+            _mm_prefetch::<_MM_HINT_T1>(pf.wrapping_add(line * 16).cast());
         }
         match act {
             Some(Activation::Gelu) => acc.iter_mut().flatten().for_each(|v| *v = wide::gelu16(*v)),
