@@ -65,12 +65,10 @@ pub fn attend_one<'a>(
     attend_one_body(q, heads, head_dim, n, kv, ctx);
 }
 
-/// `exp` is written with `mul_add`: one instruction with FMA enabled, a libm call without it
-/// (measured: 30% of a paper-size encode went to software `fmaf` before this dispatch).
+// `exp` is written with `mul_add`: one instruction with FMA enabled, a libm call without it
+// (measured: 30% of a paper-size encode went to software `fmaf` before this dispatch).
 #[cfg(target_arch = "x86_64")]
-fn has_fma() -> bool {
-    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
-}
+use crate::cpu::avx512_fma as has_fma;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]

@@ -110,10 +110,14 @@ thread_local! {
     static THEN: Cell<Option<(*const f32, usize)>> = const { Cell::new(None) };
 }
 
+/// Depth of the k-blocks of a product over `depth` inputs.
+fn k_block(depth: usize) -> usize {
+    if depth <= ONE_BLOCK { depth } else { KC }
+}
+
 /// The first panel block a product over columns `cols` and inputs `ks` of `w` reads.
 pub fn first_block<'a>(w: &'a PackedMatrix, cols: &Range<usize>, ks: &Range<usize>) -> &'a [f32] {
-    let kcb = if ks.len() <= ONE_BLOCK { ks.len() } else { KC };
-    w.block(cols.start / NR, ks.start, kcb.min(ks.len()))
+    w.block(cols.start / NR, ks.start, k_block(ks.len()).min(ks.len()))
 }
 
 /// Tells this thread's next product (or [`crate::gemm::mlp`], its last product) that `block`
@@ -211,7 +215,7 @@ mod avx512 {
 
     use std::ops::Range;
 
-    use super::{KC, MR, ONE_BLOCK, Start};
+    use super::{MR, Start};
     use crate::gelu::{Activation, wide};
     use crate::packed::{NR, PackedMatrix};
     /// AVX-512 registers per panel row.
@@ -239,7 +243,7 @@ mod avx512 {
         let (p0, p1) = (cols.start / NR, cols.end.div_ceil(NR));
         let yp = y.as_mut_ptr();
         let tiles = rows.div_ceil(MR);
-        let kcb = if ks.len() <= ONE_BLOCK { ks.len() } else { KC };
+        let kcb = super::k_block(ks.len());
         // After the last pass: the next product's first block, where the caller said.
         let then = super::take_then();
         for k0 in ks.clone().step_by(kcb) {
@@ -257,10 +261,11 @@ mod avx512 {
                 let act = if k0 + kcb >= ks.end { act } else { None };
                 // The block the next pass needs: fetched into L2 a slice per row tile while
                 // this one computes (from L3 the first tile would otherwise wait on it).
+                let at = |b: &[f32]| Some((b.as_ptr(), b.len()));
                 let next = if p + 1 < p1 {
-                    Some(w.block(p + 1, k0, kc)).map(|b| (b.as_ptr(), b.len()))
+                    at(w.block(p + 1, k0, kc))
                 } else if k0 + kcb < ks.end {
-                    Some(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb))).map(|b| (b.as_ptr(), b.len()))
+                    at(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb)))
                 } else {
                     then
                 };

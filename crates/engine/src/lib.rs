@@ -2,7 +2,7 @@
 //! planning (DESIGN §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
 //! burn forward stays the reference, and the tests hold this one to it.
 //!
-//! Reading order: `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
+//! Reading order: `cpu` (feature checks) -> `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
 //! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
 //! `fast_lewm` -> `predictor` -> `lewm` -> `schedule` (the threads' shares) -> `engine` (the planner
@@ -11,6 +11,7 @@
 pub mod action;
 pub mod attention;
 pub mod bf16;
+mod cpu;
 pub mod engine;
 mod error;
 pub mod fast_lewm;

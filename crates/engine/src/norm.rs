@@ -35,26 +35,13 @@ fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     acc[0] + rest.iter().map(|v| f(*v)).sum::<f32>()
 }
 
-/// Whether the bodies below may run compiled for AVX-512 (checked once, then a cached load).
-#[inline]
-fn wide() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// Defines `pub fn $name` running `$body` through an AVX-512 build of it when the CPU has one.
 macro_rules! dispatched {
     ($(#[$doc:meta])* $name:ident, $wide:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
         $(#[$doc])*
         pub fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if wide() {
+            if crate::cpu::avx512_fma() {
                 // SAFETY: the CPU has the features `$wide` is compiled for.
                 unsafe { $wide($($arg),*) };
                 return;
