@@ -1,4 +1,4 @@
-//! The paper's analyses (SPEC §6) over any [`fastlewm_plan::PlanningModel`]: open-loop
+//! The paper's analyses (docs/model.md §6) over any [`fastlewm_infer::PlanningModel`]: open-loop
 //! latent error curves with least-squares slopes, their charts, and linear / MLP probes of
 //! the frozen encoder.
 

@@ -1,4 +1,4 @@
-//! Open-loop latent error (SPEC §6): from a true start frame and the real future actions,
+//! Open-loop latent error (docs/model.md §6): from a true start frame and the real future actions,
 //! predict latents up to t = 50 env steps without feedback and compare them with the encoded
 //! ground-truth frames. Fast-LeWM (and Long-Action LeWM) reach t = 25 in one prediction and
 //! t = 50 by chaining a second one from the predicted latent; LeWM rolls out 10 autoregressive
@@ -7,7 +7,7 @@
 use serde::Serialize;
 
 use fastlewm_data::{ActionStats, Dataset, FRAMESKIP};
-use fastlewm_plan::PlanningModel;
+use fastlewm_infer::PlanningModel;
 
 use crate::fit::{LineFit, fit_line};
 
@@ -62,13 +62,13 @@ pub fn start_rows(ds: &Dataset, episodes: &[usize], cfg: &OpenLoopConfig) -> Vec
 }
 
 /// Latents of dataset rows, encoded in chunks to bound memory.
-fn encode_rows(model: &mut dyn PlanningModel, ds: &Dataset, rows: &[usize]) -> Vec<f32> {
+fn encode_rows(model: &mut dyn PlanningModel, ds: &Dataset, rows: &[usize]) -> Result<Vec<f32>, String> {
     let mut out = Vec::with_capacity(rows.len() * model.latent_dim());
     for chunk in rows.chunks(64) {
         let frames: Vec<u8> = chunk.iter().flat_map(|&r| ds.frame(r).iter().copied()).collect();
-        out.extend(model.encode(&frames, chunk.len()));
+        out.extend(model.encode(&frames, chunk.len()).map_err(|e| e.to_string())?);
     }
-    out
+    Ok(out)
 }
 
 /// Open-loop predictions from `starts`: `latents` is [starts, steps, d] with `steps[j]` the
@@ -110,7 +110,7 @@ pub fn rollout(
         ));
     }
     let (n, nblocks) = (starts.len(), cfg.horizon / FRAMESKIP);
-    let z0 = encode_rows(model, ds, starts);
+    let z0 = encode_rows(model, ds, starts)?;
     let mut blocks = Vec::with_capacity(n * nblocks * block);
     for &s in starts {
         for r in s..s + cfg.horizon {
@@ -122,7 +122,7 @@ pub fn rollout(
     // Predicted latents [n, outputs, d] and the env step each output stands for.
     let per = model.blocks_per_output();
     let (pred, steps): (Vec<f32>, Vec<usize>) = if model.model_calls_per_candidate(nblocks) > 1 && per == 1 {
-        let p = model.predict(&z0, &blocks, n, nblocks);
+        let p = model.predict(&z0, &blocks, n, nblocks).map_err(|e| e.to_string())?;
         (p, (1..=nblocks).map(|k| k * FRAMESKIP).collect())
     } else {
         let chunk = 5;
@@ -135,7 +135,7 @@ pub fn rollout(
                     blocks[(i * nblocks + c * chunk) * block..(i * nblocks + (c + 1) * chunk) * block].to_vec()
                 })
                 .collect();
-            let p = model.predict(&anchor, &part, n, chunk);
+            let p = model.predict(&anchor, &part, n, chunk).map_err(|e| e.to_string())?;
             for i in 0..n {
                 for j in 0..outs {
                     let dst = (i * (nblocks / per) + c * outs + j) * d;
@@ -149,7 +149,7 @@ pub fn rollout(
         (all, (1..=nblocks / per).map(|k| k * per * FRAMESKIP).collect())
     };
     let targets: Vec<usize> = starts.iter().flat_map(|&s| steps.iter().map(move |t| s + t)).collect();
-    let truth = encode_rows(model, ds, &targets);
+    let truth = encode_rows(model, ds, &targets)?;
     Ok(Rollout {
         steps,
         latents: pred,

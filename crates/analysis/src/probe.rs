@@ -1,4 +1,4 @@
-//! Probing a frozen encoder (SPEC §6, the paper's PushT table): how linearly (ridge) and how
+//! Probing a frozen encoder (docs/model.md §6, the paper's PushT table): how linearly (ridge) and how
 //! non-linearly (a small MLP) physical properties can be read off the latents. Targets are
 //! standardised with training statistics, so test MSE is in units of the target's variance.
 

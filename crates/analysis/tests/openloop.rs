@@ -4,14 +4,20 @@
 
 use fastlewm_analysis::*;
 use fastlewm_data::{CollectConfig, Dataset, collect};
-use fastlewm_plan::PlanningModel;
-use fastlewm_plan::exact::ExactTwoRoom;
+use fastlewm_infer::{InferError, PlanningModel};
+
+#[path = "../../plan/tests/support/exact_two_room.rs"]
+mod exact_two_room;
+use exact_two_room::ExactTwoRoom;
 
 /// The exact model seen as a one-call-per-plan (Fast-LeWM-like) model, so the curve is built
 /// by chaining two 5-block predictions.
 struct Chained(ExactTwoRoom);
 
 impl PlanningModel for Chained {
+    fn names(&self) -> (&'static str, &'static str) {
+        ("exact", "chained")
+    }
     fn latent_dim(&self) -> usize {
         self.0.latent_dim()
     }
@@ -24,10 +30,10 @@ impl PlanningModel for Chained {
     fn model_calls_per_candidate(&self, _blocks: usize) -> usize {
         1
     }
-    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {
+    fn encode(&mut self, frames: &[u8], n: usize) -> Result<Vec<f32>, InferError> {
         self.0.encode(frames, n)
     }
-    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, InferError> {
         self.0.predict(z, blocks, batch, nblocks)
     }
 }

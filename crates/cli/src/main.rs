@@ -47,7 +47,7 @@ enum Command {
     ExportLewm(commands::interop::ExportLewmArgs),
     /// Benchmarks: env throughput, CEM plans per engine, training steps (`--compare-torch`: PyTorch).
     #[command(subcommand)]
-    Bench(commands::bench::Command),
+    Bench(fastlewm_bench::Command),
 }
 
 fn main() {
@@ -57,7 +57,7 @@ fn main() {
         Command::Demo(a) => commands::demo::run(a),
         Command::Collect(a) => commands::collect::run(a),
         Command::Dataset(c) => commands::dataset::run(c),
-        Command::Bench(c) => commands::bench::run(c),
+        Command::Bench(c) => fastlewm_bench::run(c),
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Openloop(a) => commands::openloop::run(a),

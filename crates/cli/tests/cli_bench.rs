@@ -58,3 +58,45 @@ fn bench_train_rejects_bad_input_in_one_line() {
         assert!(lines[0].contains(needle), "{stderr}");
     }
 }
+
+#[test]
+fn bench_plan_times_every_engine_and_precision_and_writes_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let json = tmp.path().join("plan.json");
+    let (code, stdout, stderr) = fastlewm(&[
+        "bench",
+        "plan",
+        "--preset",
+        "tiny",
+        "--repeats",
+        "1",
+        "--samples",
+        "12",
+        "--iterations",
+        "2",
+        "--engine",
+        "fused,burn",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("measured fp32 peak"), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(v["peak_gflops"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(["avx512", "portable"].contains(&v["isa"].as_str().unwrap()), "{v}");
+    let results = v["results"].as_array().unwrap();
+    // Two models on two engines; LeWM needs one call per block, Fast-LeWM one in all.
+    assert_eq!(results.len(), 4, "{v}");
+    for r in results {
+        assert!(
+            r["plan_s_median"].as_f64().unwrap() >= r["dynamics_s_median"].as_f64().unwrap(),
+            "{r}"
+        );
+        let calls = r["model_calls_per_candidate"].as_u64().unwrap();
+        assert_eq!(calls, if r["model"] == "lewm" { 5 } else { 1 }, "{r}");
+    }
+    // bf16 is one switch, and burn has none: asking for it is an error before any timing.
+    let (code, _, stderr) = fastlewm(&["bench", "plan", "--engine", "fused-bf16", "--repeats", "1"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("fused-bf16"), "{stderr}");
+}

@@ -1,4 +1,4 @@
-//! Training clips (SPEC §3.2): `num_steps` frames at stride `frameskip` and the action
+//! Training clips (docs/model.md §3.2): `num_steps` frames at stride `frameskip` and the action
 //! blocks between them, z-scored, NaN -> 0, each block = `frameskip` primitive actions
 //! concatenated with the first one first.
 

@@ -1,6 +1,6 @@
 //! Datasets on disk and everything that reads them for training and evaluation.
 //!
-//! A dataset is a directory of numpy `.npy` columns (one row per env step, SPEC §3.1) plus
+//! A dataset is a directory of numpy `.npy` columns (one row per env step, docs/model.md §3.1) plus
 //! a `meta.json`. Columns are memory-mapped on read, so datasets larger than memory work.
 
 mod clips;

@@ -1,6 +1,6 @@
 use serde::{Deserialize, Serialize};
 
-/// Per-dimension z-scoring of primitive actions (SPEC §2.2): mean and unbiased std over the
+/// Per-dimension z-scoring of primitive actions (docs/model.md §2.2): mean and unbiased std over the
 /// rows that hold no NaN, as LeWM computes them. Stored with each run so that planning
 /// de-normalises with the statistics the model was trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

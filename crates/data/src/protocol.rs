@@ -1,4 +1,4 @@
-//! The evaluation start/goal rule of LeWM's protocol (SPEC §5).
+//! The evaluation start/goal rule of LeWM's protocol (docs/model.md §5).
 
 use rand::SeedableRng;
 use rand::seq::index::sample;
@@ -18,7 +18,7 @@ pub struct EvalPair {
 
 /// Rows that can start an evaluation: `step_idx <= ep_len - GOAL_OFFSET - 1`, so the goal
 /// row exists in the same episode.
-#[allow(clippy::int_plus_one)] // written as SPEC §5 states the rule
+#[allow(clippy::int_plus_one)] // written as docs/model.md §5 states the rule
 pub fn valid_start_rows(ds: &Dataset) -> Vec<usize> {
     let (ep, step, len) = (ds.ep_idx(), ds.step_idx(), ds.ep_len());
     (0..ds.len())

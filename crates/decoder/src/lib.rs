@@ -1,4 +1,4 @@
-//! Decoder visualisation (SPEC §6, optional in the paper): the world models never reconstruct
+//! Decoder visualisation (docs/model.md §6, optional in the paper): the world models never reconstruct
 //! pixels, so to *look* at a predicted latent we train a separate conv decoder on frozen
 //! latents of real frames, then decode open-loop predictions and lay them out beside the true
 //! frames as image strips.

@@ -3,9 +3,11 @@
 
 use fastlewm_model::action::ActionEmbedder;
 
+use crate::bf16::Precision;
 use crate::error::EngineError;
 use crate::gelu::Activation;
-use crate::gemm::mlp;
+use crate::gemm::{Mode, mlp};
+use crate::kernel::Lhs;
 use crate::weights::Dense;
 
 pub struct ActionWeights {
@@ -31,8 +33,9 @@ impl ActionWeights {
     /// `rows` blocks -> `rows` action tokens in `out` (`[rows, D]`); `hidden` is scratch of
     /// `rows * hidden`. Blocked by hidden units like every MLP here: the first product's 10 inputs
     /// make it store-bound, and its whole `[rows, hidden]` output left L1 before SiLU read it.
-    pub fn embed(&self, blocks: &[f32], rows: usize, hidden: &mut [f32], out: &mut [f32]) {
+    pub fn embed(&self, blocks: &[f32], rows: usize, hidden: &mut [f32], out: &mut [f32], p: Precision) {
         let hidden = &mut hidden[..rows * self.first.d_out];
-        mlp(blocks, rows, &self.first, Activation::Silu, &self.fc2, hidden, out);
+        let a = Lhs::new(blocks, rows, self.first.d_in);
+        mlp(a, &self.first, Activation::Silu, &self.fc2, hidden, out, Mode::new(p));
     }
 }

@@ -68,7 +68,7 @@ pub fn attend_one<'a>(
 // `exp` is written with `mul_add`: one instruction with FMA enabled, a libm call without it
 // (measured: 30% of a paper-size encode went to software `fmaf` before this dispatch).
 #[cfg(target_arch = "x86_64")]
-use crate::cpu::avx512_fma as has_fma;
+use crate::cpu::wide as has_fma;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]

@@ -11,13 +11,13 @@
 //! block of `y` is four C tiles (tmm0-3), fed by two A tiles (tmm4-5) and two B tiles (tmm6-7).
 //! Linux must grant the process the tile-data state first (`arch_prctl(ARCH_REQ_XCOMP_PERM)`).
 
-use std::cell::{Cell, RefCell};
-use std::ops::Range;
+use std::cell::RefCell;
 use std::sync::OnceLock;
 
-use crate::kernel::{Start, check_operands};
+use crate::kernel::{Lhs, Out, Part, check_operands};
 
-/// Number format of the dynamics' matrix products.
+/// Number format of the dynamics' matrix products, passed with every product (the engine
+/// fixes it per call; the encoder always runs fp32).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Precision {
     #[default]
@@ -26,23 +26,16 @@ pub enum Precision {
     Bf16,
 }
 
+impl Precision {
+    /// Whether products in this precision run on AMX here.
+    pub fn on_amx(self) -> bool {
+        self == Precision::Bf16 && amx_available()
+    }
+}
+
 thread_local! {
-    static PRECISION: Cell<Precision> = const { Cell::new(Precision::F32) };
-    /// This thread's activations rounded to bf16 for the current product.
+    /// Scratch: this thread's activations rounded to bf16 for the current product.
     static ROWS: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` with this thread's products in `p` (the engine sets it per task).
-pub fn with_precision<R>(p: Precision, f: impl FnOnce() -> R) -> R {
-    let before = PRECISION.with(|c| c.replace(p));
-    let r = f();
-    PRECISION.with(|c| c.set(before));
-    r
-}
-
-/// The precision products on this thread use now.
-pub fn current() -> Precision {
-    PRECISION.with(Cell::get)
 }
 
 /// Whether bf16 products can run on AMX here (CPU support and the kernel's permission).
@@ -103,25 +96,18 @@ impl PackedBf16 {
 
 /// `y[r, j] = bias[j] + sum_k bf16(x[r, k]) bf16(W[k, j])` (fp32 sums), as
 /// [`crate::kernel::matmul_bias`]. Callers check [`amx_available`] first.
-pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedBf16, bias: &[f32], y: &mut [f32], ldy: usize) {
+pub fn matmul_bias(a: Lhs, w: &PackedBf16, bias: &[f32], y: Out) {
     assert_eq!(bias.len(), w.n, "matmul: bias width");
-    matmul_part(x, rows, ldx, w, 0..w.n, 0..w.k, Start::Bias(bias), y, ldy);
+    matmul_part(a, w, &Part::whole(w.k, w.n, bias, crate::kernel::Then::NONE), y);
 }
 
-/// [`crate::kernel::matmul_part`] in bf16: columns `cols` and inner indices `ks` of `W` only,
-/// `x` starting at column `ks.start`. Both ranges start on a 32 boundary.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_part(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    w: &PackedBf16,
-    cols: Range<usize>,
-    ks: Range<usize>,
-    start: Start,
-    y: &mut [f32],
-    ldy: usize,
-) {
+/// [`crate::kernel::matmul_part`] in bf16: columns `part.cols` and inner indices `part.ks` of
+/// `W` only, `x` starting at column `ks.start`. Both ranges start on a 32 boundary. The
+/// activation is the caller's to apply after, and AMX products take no prefetch hint.
+pub fn matmul_part(a: Lhs, w: &PackedBf16, part: &Part, y: Out) {
+    let (x, rows, ldx) = (a.x, a.rows, a.ld);
+    let (y, ldy) = (y.y, y.ld);
+    let (cols, ks, start) = (part.cols.clone(), part.ks.clone(), part.start);
     let (n, kw) = (cols.len(), ks.len());
     if rows == 0 || n == 0 {
         return;
@@ -133,7 +119,7 @@ pub fn matmul_part(
         w.n,
         w.k
     );
-    check_operands(x, rows, ldx, kw, y, ldy, &cols, start);
+    check_operands(a, kw, y, ldy, &cols, start);
     ROWS.with_borrow_mut(|a| {
         // Rows padded to tiles of 16, k to steps of 32, both with zeros (so the weights of a
         // partial last step meet zeros).
@@ -309,6 +295,7 @@ mod amx {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernel::Start;
 
     #[test]
     fn rounding_is_to_nearest_even() {
@@ -340,7 +327,7 @@ mod tests {
             let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
             let packed = PackedBf16::new(&w, k, n);
             let mut y = vec![f32::NAN; rows * ldy];
-            matmul_bias(&x, rows, ldx, &packed, &b, &mut y, ldy);
+            matmul_bias(Lhs::new(&x, rows, ldx), &packed, &b, Out::new(&mut y, ldy));
             for r in 0..rows {
                 for j in 0..ldy {
                     let got = y[r * ldy + j];
@@ -374,13 +361,32 @@ mod tests {
         let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
         let packed = PackedBf16::new(&w, k, n);
         let mut whole = vec![0f32; rows * n];
-        matmul_bias(&x, rows, k, &packed, &b, &mut whole, n);
+        matmul_bias(Lhs::new(&x, rows, k), &packed, &b, Out::new(&mut whole, n));
+        let part = |cols: std::ops::Range<usize>, ks: std::ops::Range<usize>, start| Part {
+            cols,
+            ks,
+            start,
+            act: None,
+            then: crate::kernel::Then::NONE,
+        };
         let mut cols = vec![f32::NAN; rows * n];
-        matmul_part(&x, rows, k, &packed, 0..32, 0..k, Start::Bias(&b), &mut cols, n);
-        matmul_part(&x, rows, k, &packed, 32..n, 0..k, Start::Bias(&b), &mut cols[32..], n);
+        let lhs = Lhs::new(&x, rows, k);
+        matmul_part(
+            lhs,
+            &packed,
+            &part(0..32, 0..k, Start::Bias(&b)),
+            Out::new(&mut cols, n),
+        );
+        matmul_part(
+            lhs,
+            &packed,
+            &part(32..n, 0..k, Start::Bias(&b)),
+            Out::new(&mut cols[32..], n),
+        );
         let mut ks = vec![f32::NAN; rows * n];
-        matmul_part(&x, rows, k, &packed, 0..n, 0..96, Start::Bias(&b), &mut ks, n);
-        matmul_part(&x[96..], rows, k, &packed, 0..n, 96..k, Start::Add, &mut ks, n);
+        matmul_part(lhs, &packed, &part(0..n, 0..96, Start::Bias(&b)), Out::new(&mut ks, n));
+        let tail = Lhs::new(&x[96..], rows, k);
+        matmul_part(tail, &packed, &part(0..n, 96..k, Start::Add), Out::new(&mut ks, n));
         for r in 0..rows {
             for j in 0..n {
                 let want = whole[r * n + j];

@@ -7,10 +7,10 @@ use std::ops::Range;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use fastlewm_model::{Dynamics, ModelConfig, ModelKind, Variant, WorldModel};
-use fastlewm_plan::PlanningModel;
+use fastlewm_infer::{InferError, PlanningModel};
+use fastlewm_model::{Dynamics, ModelConfig, WorldModel};
 
-use crate::bf16::{Precision, with_precision};
+use crate::bf16::Precision;
 use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
 use crate::gemm::tiles_of;
@@ -26,9 +26,7 @@ use crate::weights::Dense;
 const PREFIX_CHUNK: usize = 48;
 /// Most candidates per LeWM chunk: most rollout steps pass one new token per candidate through
 /// each weight matrix (`c` rows), so the larger the chunk, the fewer times its ~36 MiB of
-/// predictor weights come from L3 per FLOP (one 150-candidate chunk per thread measured 192 ->
-/// 205 GFLOP/s median over 38-candidate chunks, `predict_time paper 5 lewm`, 5 interleaved
-/// pairs). The cap holds a chunk's key/value cache (~150 KiB per candidate) near 40 MiB, and
+/// predictor weights come from L3 per FLOP. The cap holds a chunk's key/value cache (~150 KiB per candidate) near 40 MiB, and
 /// is above any share of the planner's 300 candidates, so a share is one chunk.
 const LEWM_CHUNK: usize = 256;
 
@@ -103,7 +101,7 @@ impl Engine {
 
     /// Planner block length (frameskip * A).
     pub fn planner_block_dim(&self) -> usize {
-        self.config.frameskip * self.config.action_dim
+        self.config.planner_block_dim()
     }
 
     /// uint8 frames `[n, S, S, 3]` -> latents `[n, D]`.
@@ -201,12 +199,12 @@ impl Engine {
                         let o = &mut out[start * w * d..(start + c) * w * d];
                         let (zc, bc) = (anchors(&r), blocks_of(&r));
                         if w == m {
-                            with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, o, &mut s));
+                            lewm.predict_chunk(zc, bc, c, m, o, &mut s, self.precision);
                         } else {
                             // The rollout needs every step; keep the wanted ones.
                             let mut full = std::mem::take(&mut s.full);
                             let all = grow(&mut full, c * m * d);
-                            with_precision(self.precision, || lewm.predict_chunk(zc, bc, c, m, all, &mut s));
+                            lewm.predict_chunk(zc, bc, c, m, all, &mut s, self.precision);
                             for cand in 0..c {
                                 for (j, &k) in outputs.iter().enumerate() {
                                     o[(cand * w + j) * d..(cand * w + j + 1) * d]
@@ -227,7 +225,7 @@ impl Engine {
                         if fast.state.is_some() {
                             kv.resize(fast.state_kv_len(), 0.0);
                             let mut s = self.pool.take();
-                            with_precision(self.precision, || fast.state_kv(&z[..d], 1, &mut s, &mut kv));
+                            fast.state_kv(&z[..d], 1, &mut s, &mut kv, self.precision);
                             self.pool.put(s);
                         }
                         cache.z = z[..d].to_vec();
@@ -246,23 +244,21 @@ impl Engine {
                 let items = shares.into_iter().zip(outs.into_iter().zip(prefixes)).collect();
                 self.balanced(items, |r, (o, p)| {
                     let mut s = self.pool.take();
-                    with_precision(self.precision, || {
-                        let (zc, bc) = (anchors(&r), blocks_of(&r));
-                        self.fast_task(
-                            fast,
-                            cache.as_deref(),
-                            head.as_deref(),
-                            zc,
-                            shared,
-                            bc,
-                            r.len(),
-                            m,
-                            outputs,
-                            p,
-                            o,
-                            &mut s,
-                        )
-                    });
+                    let (zc, bc) = (anchors(&r), blocks_of(&r));
+                    self.fast_task(
+                        fast,
+                        cache.as_deref(),
+                        head.as_deref(),
+                        zc,
+                        shared,
+                        bc,
+                        r.len(),
+                        m,
+                        outputs,
+                        p,
+                        o,
+                        &mut s,
+                    );
                     self.pool.put(s);
                 });
             }
@@ -307,7 +303,7 @@ impl Engine {
             let bc = &blocks[start * m * mb..(start + n) * m * mb];
             let pc = &mut prefixes[start * w * d..(start + n) * w * d];
             match cache {
-                Some(kv) => fast.prefix_chunk(kv, true, bc, n, m, outputs, pc, s),
+                Some(kv) => fast.prefix_chunk(kv, true, bc, n, m, outputs, pc, s, self.precision),
                 None => {
                     let mut kv = std::mem::take(&mut s.kv);
                     let rows: &[f32] = if fast.state.is_some() {
@@ -317,12 +313,12 @@ impl Engine {
                             &z[start * d..(start + n) * d]
                         };
                         let rows = grow(&mut kv, n * fast.state_kv_len());
-                        fast.state_kv(zc, n, s, rows);
+                        fast.state_kv(zc, n, s, rows, self.precision);
                         rows
                     } else {
                         &[]
                     };
-                    fast.prefix_chunk(rows, false, bc, n, m, outputs, pc, s);
+                    fast.prefix_chunk(rows, false, bc, n, m, outputs, pc, s, self.precision);
                     s.kv = kv;
                 }
             }
@@ -332,11 +328,15 @@ impl Engine {
             let cand = r / w;
             zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
         }
-        predictor::run(&fast.predictor, head, d, prefixes, out, s);
+        predictor::run(&fast.predictor, head, d, prefixes, out, s, self.precision);
     }
 }
 
 impl PlanningModel for Engine {
+    fn names(&self) -> (&'static str, &'static str) {
+        self.config.names()
+    }
+
     fn latent_dim(&self) -> usize {
         self.config.latent_dim
     }
@@ -350,24 +350,21 @@ impl PlanningModel for Engine {
     }
 
     fn model_calls_per_candidate(&self, blocks: usize) -> usize {
-        match (self.config.kind, self.config.variant) {
-            (ModelKind::FastLewm, _) => 1,
-            (ModelKind::Lewm, Variant::LongAction) => blocks / self.blocks_per_output(),
-            (ModelKind::Lewm, _) => blocks,
-        }
+        self.config.model_calls_per_candidate(blocks)
     }
 
     fn blocks_per_output(&self) -> usize {
-        self.config.block_steps() / self.config.frameskip
+        self.config.blocks_per_output()
     }
 
-    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {
+    fn encode(&mut self, frames: &[u8], n: usize) -> Result<Vec<f32>, InferError> {
         let s = self.image_size();
-        Engine::encode(self, &frames[..n * s * s * 3], n).expect("frames of the model's size")
+        let frames = frames.get(..n * s * s * 3).unwrap_or(frames);
+        Ok(Engine::encode(self, frames, n)?)
     }
 
-    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
-        Engine::predict(self, z, blocks, batch, nblocks).expect("planner shapes")
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, InferError> {
+        Ok(Engine::predict(self, z, blocks, batch, nblocks)?)
     }
 
     fn predict_outputs(
@@ -377,7 +374,7 @@ impl PlanningModel for Engine {
         batch: usize,
         nblocks: usize,
         outputs: &[usize],
-    ) -> Vec<f32> {
-        Engine::predict_outputs(self, z, blocks, batch, nblocks, Some(outputs)).expect("planner shapes")
+    ) -> Result<Vec<f32>, InferError> {
+        Ok(Engine::predict_outputs(self, z, blocks, batch, nblocks, Some(outputs))?)
     }
 }

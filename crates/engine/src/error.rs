@@ -18,3 +18,12 @@ pub enum EngineError {
     #[error("unsupported here: {0}")]
     Unsupported(&'static str),
 }
+
+impl From<EngineError> for fastlewm_infer::InferError {
+    fn from(e: EngineError) -> Self {
+        match e {
+            EngineError::Shape { .. } => fastlewm_infer::InferError::Shape(e.to_string()),
+            other => fastlewm_infer::InferError::Model(other.to_string()),
+        }
+    }
+}

@@ -1,4 +1,4 @@
-//! Fast-LeWM dynamics (SPEC §2.4): the weights, and the action tokens -> causal prefix encoder
+//! Fast-LeWM dynamics (docs/model.md §2.4): the weights, and the action tokens -> causal prefix encoder
 //! part for a chunk of candidates; the parallel modulated predictor over the whole call is
 //! `predictor`.
 //!
@@ -12,16 +12,18 @@ use gemm::Parallelism;
 
 use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
+use crate::bf16::Precision;
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear, read_next};
+use crate::gemm::{Mode, ROW_TILE, gelu_mlp, linear, next_block};
+use crate::kernel::{Lhs, Out, Then};
 use crate::norm::{layer_norm, layer_norm_affine};
 use crate::scratch::{Scratch, grow};
 use crate::transformer::PreNormBlock;
 use crate::weights::{Affine, Dense};
 
-/// Epsilon of the prefix encoder's LayerNorms.
-const PREFIX_EPS: f64 = 1e-5;
+/// Epsilon of the prefix encoder's LayerNorms (the model's own constant).
+const PREFIX_EPS: f64 = fastlewm_model::NORM_EPS;
 
 pub struct ModulatedBlockWeights {
     pub mod_fc1: Dense,
@@ -140,16 +142,29 @@ impl FastLewmWeights {
     /// Keys/values of the state token at every prefix layer for `n` anchors `z` (`[n, D]`),
     /// into `kv` (`[n, state_kv_len]`). Position 0 sees only itself, so its attention output is
     /// its own value row.
-    pub fn state_kv(&self, z: &[f32], n: usize, s: &mut Scratch, kv: &mut [f32]) {
+    pub fn state_kv(&self, z: &[f32], n: usize, s: &mut Scratch, kv: &mut [f32], p: Precision) {
         let Some((fc1, fc2)) = &self.state else {
             return;
         };
         let d = self.d;
         let hid = grow(&mut s.e, self.hidden_len(n));
         let x = grow(&mut s.a, n * d);
-        linear(z, n, d, fc1, hid, fc1.d_out, Parallelism::None);
+        let mode = Mode::new(p);
+        linear(
+            Lhs::new(z, n, d),
+            fc1,
+            Out::new(hid, fc1.d_out),
+            mode,
+            Parallelism::None,
+        );
         silu_slice(&mut hid[..n * fc1.d_out]);
-        linear(hid, n, fc1.d_out, fc2, x, d, Parallelism::None);
+        linear(
+            Lhs::new(hid, n, fc1.d_out),
+            fc2,
+            Out::new(x, d),
+            mode,
+            Parallelism::None,
+        );
         for row in x.chunks_exact_mut(d) {
             row.iter_mut().zip(self.pos(0)).for_each(|(v, p)| *v += p);
         }
@@ -160,7 +175,13 @@ impl FastLewmWeights {
             let normed = grow(&mut s.b, n * d);
             layer_norm(x, d, b.eps, normed);
             let qkv = grow(&mut s.c, n * 3 * inner);
-            linear(normed, n, d, &b.qkv, qkv, 3 * inner, Parallelism::None);
+            linear(
+                Lhs::new(normed, n, d),
+                &b.qkv,
+                Out::new(qkv, 3 * inner),
+                mode,
+                Parallelism::None,
+            );
             for r in 0..n {
                 kv[r * width + off..r * width + off + 2 * inner]
                     .copy_from_slice(&qkv[r * 3 * inner + inner..(r + 1) * 3 * inner]);
@@ -175,10 +196,10 @@ impl FastLewmWeights {
                 ctx[r * inner..(r + 1) * inner].copy_from_slice(&qkv[r * 3 * inner + 2 * inner..(r + 1) * 3 * inner]);
             }
             let h = grow(&mut s.f, n * d);
-            linear(ctx, n, inner, &b.out, h, d, Parallelism::None);
+            linear(Lhs::new(ctx, n, inner), &b.out, Out::new(h, d), mode, Parallelism::None);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
             layer_norm(x, d, b.eps, normed);
-            gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h);
+            gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h, mode);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
         }
     }
@@ -200,6 +221,7 @@ impl FastLewmWeights {
         outputs: &[usize],
         prefixes: &mut [f32],
         s: &mut Scratch,
+        p: Precision,
     ) {
         let d = self.d;
         let rows = c * h;
@@ -211,7 +233,7 @@ impl FastLewmWeights {
         // same table).
         let x = grow(&mut s.a, rows * d);
         let hidden = grow(&mut s.e, self.hidden_len(rows));
-        self.action.embed(blocks, rows, hidden, x);
+        self.action.embed(blocks, rows, hidden, x, p);
         for (i, row) in x.chunks_exact_mut(d).enumerate() {
             let p = i % h + 1;
             row.iter_mut().zip(self.pos(p)).for_each(|(v, q)| *v += q);
@@ -235,17 +257,19 @@ impl FastLewmWeights {
             match self.last_qkv_split.as_deref() {
                 Some((q, kv)) if last && w < h => {
                     // Keys/values of every token; queries of the wanted prefixes alone.
-                    read_next(q, 0, 0..d);
-                    linear(normed, rows, d, kv, &mut qkv[inner..], 3 * inner, Parallelism::None);
+                    let mode = Mode::new(p).then(next_block(q, 0, 0..d, p));
+                    let out = Out::new(&mut qkv[inner..], 3 * inner);
+                    linear(Lhs::new(normed, rows, d), kv, out, mode, Parallelism::None);
+                    let mode = Mode::new(p).then(next_block(&b.out, 0, 0..inner, p));
                     for &j in outputs {
-                        let y = &mut qkv[j * 3 * inner..];
-                        read_next(&b.out, 0, 0..inner);
-                        linear(&normed[j * d..], c, h * d, q, y, h * 3 * inner, Parallelism::None);
+                        let y = Out::new(&mut qkv[j * 3 * inner..], h * 3 * inner);
+                        linear(Lhs::new(&normed[j * d..], c, h * d), q, y, mode, Parallelism::None);
                     }
                 }
                 _ => {
-                    read_next(&b.out, 0, 0..inner);
-                    linear(normed, rows, d, &b.qkv, qkv, 3 * inner, Parallelism::None)
+                    let mode = Mode::new(p).then(next_block(&b.out, 0, 0..inner, p));
+                    let out = Out::new(qkv, 3 * inner);
+                    linear(Lhs::new(normed, rows, d), &b.qkv, out, mode, Parallelism::None)
                 }
             }
             let ctx = grow(&mut s.d, rows * inner);
@@ -294,17 +318,23 @@ impl FastLewmWeights {
             let x = &mut x[..rows * d];
             let normed = &mut normed[..rows * d];
             let hbuf = grow(&mut s.f, rows * d);
-            read_next(&b.fc1, 0, 0..d);
-            linear(ctx, rows, inner, &b.out, hbuf, d, Parallelism::None);
+            let mode = Mode::new(p).then(next_block(&b.fc1, 0, 0..d, p));
+            linear(
+                Lhs::new(ctx, rows, inner),
+                &b.out,
+                Out::new(hbuf, d),
+                mode,
+                Parallelism::None,
+            );
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
             layer_norm(x, d, b.eps, normed);
             // The next layer's first product (its keys/values when its queries are split off).
-            match (self.prefix.get(l + 1), self.last_qkv_split.as_deref()) {
-                (Some(_), Some((_, kv))) if l + 2 == self.prefix.len() && w < h => read_next(kv, 0, 0..d),
-                (Some(next), _) => read_next(&next.qkv, 0, 0..d),
-                (None, _) => {}
-            }
-            gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf);
+            let then = match (self.prefix.get(l + 1), self.last_qkv_split.as_deref()) {
+                (Some(_), Some((_, kv))) if l + 2 == self.prefix.len() && w < h => next_block(kv, 0, 0..d, p),
+                (Some(next), _) => next_block(&next.qkv, 0, 0..d, p),
+                (None, _) => Then::NONE,
+            };
+            gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Mode::new(p).then(then));
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
         // Normed and SiLU'd: the only form the modulation heads read.

@@ -88,7 +88,7 @@ macro_rules! slice_fn {
         $(#[$doc])*
         pub fn $name(xs: &mut [f32]) {
             #[cfg(target_arch = "x86_64")]
-            if wide::available() {
+            if crate::cpu::wide() {
                 // SAFETY: the CPU has AVX-512F and DQ.
                 unsafe { wide::$wide(xs) };
                 return;
@@ -146,10 +146,6 @@ impl Activation {
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod wide {
     use std::arch::x86_64::*;
-
-    pub fn available() -> bool {
-        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq")
-    }
 
     /// 1 / d: `vrcp14ps` (relative error 2^-14) and one Newton step.
     #[target_feature(enable = "avx512f,avx512dq")]

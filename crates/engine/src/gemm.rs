@@ -8,76 +8,98 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 use crate::bf16::{self, Precision};
-use crate::kernel::{MR, Start, first_block, matmul_bias, matmul_part, set_then, take_then, then_prefetch};
-use crate::packed::NR;
+use crate::kernel::{Lhs, MR, Out, Part, Start, Then, first_block, matmul_bias, matmul_part};
 
 use crate::gelu::Activation;
 use crate::weights::Dense;
 
 /// Rows of the MLP's hidden layer kept live at once (192 x 2048 floats = 1.5 MiB, in the 2 MiB
 /// L2). A Fast-LeWM chunk of 38 candidates x 5 prefixes is one tile, so every weight matrix is
-/// streamed once per chunk (measured 3-4% faster than 160 on both dynamics, `predict_time`).
+/// streamed once per chunk.
 pub const ROW_TILE: usize = 192;
 
-/// `y[r, ..] = x[r, ..] W + b` for `rows` rows; row `r` of `x` starts at `r * ldx`, of `y` at
-/// `r * ldy`. `par` splits the rows over threads in one contiguous share each (encoder); the
-/// dynamics split candidates instead and pass `Parallelism::None`.
-pub fn linear(x: &[f32], rows: usize, ldx: usize, layer: &Dense, y: &mut [f32], ldy: usize, par: Parallelism) {
+/// How one product (or one MLP) runs: its number format, and what it prefetches on its last
+/// pass for the product that follows it on this thread ([`Then`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Mode {
+    pub precision: Precision,
+    pub then: Then,
+}
+
+impl Mode {
+    /// Products in `precision`, nothing known to follow.
+    pub fn new(precision: Precision) -> Self {
+        Mode {
+            precision,
+            then: Then::NONE,
+        }
+    }
+
+    /// The same, with `then` read right after.
+    pub fn then(self, then: Then) -> Self {
+        Mode { then, ..self }
+    }
+}
+
+/// The first weights a product over `layer`'s columns from `col` (a panel boundary) and inputs
+/// `ks` reads, as a prefetch hint for the product before it; none in bf16 (AMX products read
+/// their own packing and take no hint).
+pub fn next_block(layer: &Dense, col: usize, ks: Range<usize>, precision: Precision) -> Then {
+    if precision.on_amx() {
+        Then::NONE
+    } else {
+        first_block(layer.packed(), col, &ks)
+    }
+}
+
+/// `y[r, ..] = x[r, ..] W + b` for every row of `a`. `par` splits the rows over threads in one
+/// contiguous share each (encoder); the dynamics split candidates instead and pass
+/// `Parallelism::None`.
+pub fn linear(a: Lhs, layer: &Dense, y: Out, mode: Mode, par: Parallelism) {
     let threads = match par {
         Parallelism::Rayon(n) => n.max(1),
         _ => 1,
     };
-    if bf16::current() == Precision::Bf16 && bf16::amx_available() {
+    if mode.precision.on_amx() {
         // Dynamics only (one thread per candidate chunk), so no row split here.
-        bf16::matmul_bias(x, rows, ldx, layer.packed_bf16(), &layer.b, y, ldy);
+        bf16::matmul_bias(a, layer.packed_bf16(), &layer.b, y);
         return;
     }
     let w = layer.packed();
+    let (rows, ldx) = (a.rows, a.ld);
     if threads == 1 || rows < 2 * MR {
-        matmul_bias(x, rows, ldx, w, &layer.b, y, ldy);
+        matmul_bias(a, w, &layer.b, y, mode.then);
         return;
     }
     let share = rows.div_ceil(threads).next_multiple_of(MR);
-    let y = &mut y[..(rows - 1) * ldy + layer.d_out];
-    y.par_chunks_mut(share * ldy).enumerate().for_each(|(i, ys)| {
+    let ldy = y.ld;
+    let ys = &mut y.y[..(rows - 1) * ldy + layer.d_out];
+    ys.par_chunks_mut(share * ldy).enumerate().for_each(|(i, ys)| {
         let r0 = i * share;
         let n = share.min(rows - r0);
-        matmul_bias(&x[r0 * ldx..], n, ldx, w, &layer.b, ys, ldy);
+        matmul_bias(
+            Lhs::new(&a.x[r0 * ldx..], n, ldx),
+            w,
+            &layer.b,
+            Out::new(ys, ldy),
+            Then::NONE,
+        );
     });
 }
 
-/// [`linear`] restricted to `layer`'s output columns `cols` and inputs `ks` (`x` starting at
-/// input `ks.start`), then `act` on the outputs, on this thread, in the thread's precision
-/// ([`crate::kernel::matmul_part`]; the bf16 product applies `act` in a pass after).
-#[allow(clippy::too_many_arguments)]
-pub fn linear_part(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    layer: &Dense,
-    cols: Range<usize>,
-    ks: Range<usize>,
-    start: Start,
-    act: Option<Activation>,
-    y: &mut [f32],
-    ldy: usize,
-) {
-    if bf16::current() == Precision::Bf16 && bf16::amx_available() {
-        let n = cols.len();
-        bf16::matmul_part(x, rows, ldx, layer.packed_bf16(), cols, ks, start, y, ldy);
-        if let Some(act) = act {
-            act.rows(y, rows, n, ldy);
+/// [`linear`] restricted to `part` of `layer` (columns, inputs from `x`'s column 0 =
+/// `part.ks.start`, start, activation, hint), on this thread, in `precision`
+/// ([`crate::kernel::matmul_part`]; the bf16 product applies the activation in a pass after).
+pub fn linear_part(a: Lhs, layer: &Dense, part: &Part, y: Out, precision: Precision) {
+    if precision.on_amx() {
+        let (n, ldy) = (part.cols.len(), y.ld);
+        let yr: &mut [f32] = y.y;
+        bf16::matmul_part(a, layer.packed_bf16(), part, Out::new(yr, ldy));
+        if let Some(act) = part.act {
+            act.rows(yr, a.rows, n, ldy);
         }
     } else {
-        matmul_part(x, rows, ldx, layer.packed(), cols, ks, start, act, y, ldy);
-    }
-}
-
-/// Tells this thread's next product (an MLP: its last) that `layer`'s columns from `col` (a
-/// panel boundary) over inputs `ks` are read right after it ([`then_prefetch`]); fp32 only.
-pub fn read_next(layer: &Dense, col: usize, ks: Range<usize>) {
-    if !(bf16::current() == Precision::Bf16 && bf16::amx_available()) {
-        then_prefetch(first_block(layer.packed(), &(col..col + NR), &ks));
+        matmul_part(a, layer.packed(), part, y);
     }
 }
 
@@ -129,8 +151,8 @@ pub fn product(
 }
 
 /// `y = GELU(x W1 + b1) W2 + b2` over `rows` contiguous rows ([`mlp`] with GELU).
-pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32]) {
-    mlp(x, rows, fc1, Activation::Gelu, fc2, hidden, y);
+pub fn gelu_mlp(x: &[f32], rows: usize, fc1: &Dense, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], mode: Mode) {
+    mlp(Lhs::new(x, rows, fc1.d_in), fc1, Activation::Gelu, fc2, hidden, y, mode);
 }
 
 /// Hidden units per step of a blocked MLP: fc1's columns and fc2's matching rows (256 x 192
@@ -139,20 +161,20 @@ const HIDDEN_STEP: usize = 256;
 /// Most rows of one blocked-MLP tile (the slice is 384 x 256 floats, 384 KiB).
 const MLP_TILE: usize = 384;
 
-/// `y = act(x W1 + b1) W2 + b2` over `rows` contiguous rows, on this thread. `hidden` is
+/// `y = act(x W1 + b1) W2 + b2` over the contiguous rows of `a` (`a.ld` = fc1's input width),
+/// on this thread, in `mode.precision`; `mode.then` is what follows the whole MLP. `hidden` is
 /// scratch of at least `HIDDEN_STEP` floats (up to `MLP_TILE * HIDDEN_STEP` are used).
 ///
 /// The hidden layer is never materialised whole: per row tile, a step of HIDDEN_STEP hidden
 /// units runs fc1 on those columns with the activation applied as they are stored, and fc2 on
 /// the matching rows, summed into `y`. The whole hidden layer of a tile (150 rows x 2048 = 1.2
-/// MiB) next to the weights streaming through L2 evicted both; `kernel_bench` loses 13-15% on
-/// a product whose output is not in cache.
-pub fn mlp(x: &[f32], rows: usize, fc1: &Dense, act: Activation, fc2: &Dense, hidden: &mut [f32], y: &mut [f32]) {
+/// MiB) next to the weights streaming through L2 evicted both. Each product hints the next one's first weights.
+pub fn mlp(a: Lhs, fc1: &Dense, act: Activation, fc2: &Dense, hidden: &mut [f32], y: &mut [f32], mode: Mode) {
     let (d, h, o) = (fc1.d_in, fc1.d_out, fc2.d_out);
+    assert_eq!(a.ld, d, "mlp: rows must be contiguous");
+    let (x, rows, p) = (a.x, a.rows, mode.precision);
     let step = HIDDEN_STEP.min(h).max(1);
     let tile = MLP_TILE.min(hidden.len() / step).max(1);
-    // What follows the whole MLP, if the caller said (see `kernel::then_prefetch`).
-    let after = take_then();
     let tiles = rows.div_ceil(tile).max(1);
     for (ti, (start, r)) in tiles_of(rows, tile).enumerate() {
         let (xt, yt) = (&x[start * d..(start + r) * d], &mut y[start * o..(start + r) * o]);
@@ -160,18 +182,30 @@ pub fn mlp(x: &[f32], rows: usize, fc1: &Dense, act: Activation, fc2: &Dense, hi
             let hs = h0..(h0 + step).min(h);
             let w = hs.len();
             let hid = &mut hidden[..r * w];
-            read_next(fc2, 0, hs.clone());
-            linear_part(xt, r, d, fc1, hs.clone(), 0..d, Start::Bias(&fc1.b), Some(act), hid, w);
-            let start = if h0 == 0 { Start::Bias(&fc2.b) } else { Start::Add };
+            let first = Part {
+                cols: hs.clone(),
+                ks: 0..d,
+                start: Start::Bias(&fc1.b),
+                act: Some(act),
+                then: next_block(fc2, 0, hs.clone(), p),
+            };
+            linear_part(Lhs::new(xt, r, d), fc1, &first, Out::new(hid, w), p);
             // Next: fc1's next step, the next tile's first, or whatever follows the MLP.
-            if h0 + step < h {
-                read_next(fc1, h0 + step, 0..d);
+            let then = if h0 + step < h {
+                next_block(fc1, h0 + step, 0..d, p)
             } else if ti + 1 < tiles {
-                read_next(fc1, 0, 0..d);
+                next_block(fc1, 0, 0..d, p)
             } else {
-                set_then(after);
-            }
-            linear_part(hid, r, w, fc2, 0..o, hs, start, None, yt, o);
+                mode.then
+            };
+            let second = Part {
+                cols: 0..o,
+                ks: hs,
+                start: if h0 == 0 { Start::Bias(&fc2.b) } else { Start::Add },
+                act: None,
+                then,
+            };
+            linear_part(Lhs::new(hid, r, w), fc2, &second, Out::new(yt, o), p);
         }
     }
 }

@@ -3,24 +3,21 @@
 //!
 //! Why 6 x 64 and not 12 x 32 (the same 24 accumulators): each k-step is four panel loads and
 //! six broadcasts for 24 FMAs instead of two and twelve, and the broadcasts come from rows of
-//! `x` in L2. Measured, interleaved builds on the paper preset (`predict_time paper`, medians of
-//! 6 runs): Fast-LeWM 168 -> 187 GFLOP/s, LeWM 154 -> 177; `kernel_bench` all shapes 157 -> 169.
+//! `x` in L2 (about 10% more GFLOP/s on the dynamics).
 //!
 //! Blocking, for the dynamics' shapes (a few hundred rows, K = 192 .. 2048, N = 192 .. 2048):
 //! K in blocks of `KC` so one panel block (`KC x NR`, 32 KiB) stays in L1 while every row tile
-//! of the call streams past it (KC = 192 or 256 at every depth measured 5% slower in `kernel_bench`;
-//! a product no deeper than `ONE_BLOCK` runs as one block). Each
+//! of the call streams past it (deeper blocks spill L1; a product no deeper than `ONE_BLOCK` runs
+//! as one block). Each
 //! step of the kernel reads the panel and broadcasts straight from the rows of `x` (packing `x`
 //! as well measured slower: it is read only `N / NR` times). The bias initialises the
 //! accumulators of the first k-block; later blocks add onto `y`. While one panel block
 //! computes, the next is prefetched into L2 a slice per row tile: the dynamics' weights come
 //! from L3 (a plan cycles through ~30 MiB of them), and without it the first tile of every
-//! block waited on them (`kernel_bench`: the 1.5 MiB matrices 110 -> 135 GFLOP/s on one core).
-//! The slice is spread through the tile's k-loop, a line per group of four k-steps: issued as a burst it
-//! stalled the tile on the fill buffers (all shapes 140 -> 158 GFLOP/s). Edge columns are
+//! block waited on them. The slice is spread through the tile's k-loop, a line per group of four
+//! k-steps: issued as a burst it stalled the tile on the fill buffers. Edge columns are
 //! masked, edge rows use a narrower tile of the same kernel.
 
-use std::cell::Cell;
 use std::ops::Range;
 
 use crate::gelu::Activation;
@@ -32,8 +29,7 @@ pub const MR: usize = 6;
 pub const KC: usize = 128;
 /// Deepest product run as a single k-block: the latent width, 192. Its 48 KiB panel block
 /// overfills L1 a little, but split as 128 + 64 the short block paid a whole pass of loading
-/// and storing the accumulators for half the work (in-process A/B, bitwise the same latents:
-/// LeWM 3% less time per call, Fast-LeWM the same; `kernel_bench` K = 192 shapes +2-5%).
+/// and storing the accumulators for half the work.
 const ONE_BLOCK: usize = 192;
 
 /// How a product's accumulators start.
@@ -45,31 +41,91 @@ pub enum Start<'a> {
     Add,
 }
 
-/// `y[r, j] = bias[j] + sum_k x[r * ldx + k] W[k, j]` for `rows` rows, `y` row `r` at `r * ldy`.
-pub fn matmul_bias(x: &[f32], rows: usize, ldx: usize, w: &PackedMatrix, bias: &[f32], y: &mut [f32], ldy: usize) {
-    assert_eq!(bias.len(), w.n(), "matmul: bias width");
-    matmul_part(x, rows, ldx, w, 0..w.n(), 0..w.k(), Start::Bias(bias), None, y, ldy);
+/// The left operand of a product: `rows` rows of `x`, row `r` starting at `r * ld`.
+#[derive(Clone, Copy, Debug)]
+pub struct Lhs<'a> {
+    pub x: &'a [f32],
+    pub rows: usize,
+    pub ld: usize,
 }
 
-/// The product restricted to columns `cols` and inner indices `ks` of `W`, then `act` on every
-/// output: `y[r, j - cols.start] = act((start) + sum_{k in ks} x[r * ldx + k - ks.start] W[k, j])`.
-/// An MLP blocked by hidden units runs its first product on a range of columns and its second
-/// on the matching range of k. `cols` starts on a panel boundary and ends on one or at `W`'s
-/// width. `act` is applied to the accumulators before they are stored, so an MLP's hidden
-/// layer is written once, already activated (a separate pass read and wrote it again).
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_part(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    w: &PackedMatrix,
-    cols: Range<usize>,
-    ks: Range<usize>,
-    start: Start,
-    act: Option<Activation>,
-    y: &mut [f32],
-    ldy: usize,
-) {
+impl<'a> Lhs<'a> {
+    pub fn new(x: &'a [f32], rows: usize, ld: usize) -> Self {
+        Lhs { x, rows, ld }
+    }
+}
+
+/// Where a product writes: row `r` of `y` starting at `r * ld`.
+#[derive(Debug)]
+pub struct Out<'a> {
+    pub y: &'a mut [f32],
+    pub ld: usize,
+}
+
+impl<'a> Out<'a> {
+    pub fn new(y: &'a mut [f32], ld: usize) -> Self {
+        Out { y, ld }
+    }
+}
+
+/// The first weights of whatever this thread reads right after a product, so that the
+/// product's last pass prefetches them into L2 with its own next blocks and the following
+/// product's first tiles do not wait on L3 (a plan cycles through ~30 MiB of weights, LeWM's
+/// ~70). Only an address to prefetch: a stale or unused one costs a wasted fetch, never a read.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Then(Option<(*const f32, usize)>);
+
+impl Then {
+    /// Nothing known follows.
+    pub const NONE: Then = Then(None);
+
+    /// `block` is read next.
+    pub fn block(block: &[f32]) -> Then {
+        Then(Some((block.as_ptr(), block.len())))
+    }
+}
+
+/// Which part of `W` a product covers, how its accumulators start, the activation applied as
+/// they are stored, and what it prefetches for its successor.
+#[derive(Clone, Debug)]
+pub struct Part<'a> {
+    /// Output columns: start on a panel boundary, end on one or at `W`'s width.
+    pub cols: Range<usize>,
+    /// Inner indices; the left operand's column 0 is `ks.start`.
+    pub ks: Range<usize>,
+    pub start: Start<'a>,
+    pub act: Option<Activation>,
+    pub then: Then,
+}
+
+impl<'a> Part<'a> {
+    /// All of a `k x n` matrix from `bias`, no activation.
+    pub fn whole(k: usize, n: usize, bias: &'a [f32], then: Then) -> Self {
+        Part {
+            cols: 0..n,
+            ks: 0..k,
+            start: Start::Bias(bias),
+            act: None,
+            then,
+        }
+    }
+}
+
+/// `y[r, j] = bias[j] + sum_k x[r * ld + k] W[k, j]` for every row of `a`.
+pub fn matmul_bias(a: Lhs, w: &PackedMatrix, bias: &[f32], y: Out, then: Then) {
+    assert_eq!(bias.len(), w.n(), "matmul: bias width");
+    matmul_part(a, w, &Part::whole(w.k(), w.n(), bias, then), y);
+}
+
+/// The product restricted to `part`: `y[r, j - cols.start] = act((start) + sum_{k in ks}
+/// x[r * ld + k - ks.start] W[k, j])`. An MLP blocked by hidden units runs its first product on
+/// a range of columns and its second on the matching range of k. The activation is applied to
+/// the accumulators before they are stored, so an MLP's hidden layer is written once, already
+/// activated (a separate pass read and wrote it again).
+pub fn matmul_part(a: Lhs, w: &PackedMatrix, part: &Part, y: Out) {
+    let (x, rows, ldx) = (a.x, a.rows, a.ld);
+    let (y, ldy) = (y.y, y.ld);
+    let (cols, ks, start, act) = (part.cols.clone(), part.ks.clone(), part.start, part.act);
     let (n, kw) = (cols.len(), ks.len());
     if rows == 0 || n == 0 {
         return;
@@ -80,7 +136,7 @@ pub fn matmul_part(
         w.n()
     );
     assert!(ks.end <= w.k(), "matmul: k range {ks:?} of {}", w.k());
-    check_operands(x, rows, ldx, kw, y, ldy, &cols, start);
+    check_operands(a, kw, y, ldy, &cols, start);
     if kw == 0 {
         if let Start::Bias(b) = start {
             for r in 0..rows {
@@ -93,21 +149,24 @@ pub fn matmul_part(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
+    if crate::cpu::wide() {
         // SAFETY: the CPU has AVX-512F, DQ and FMA; the asserts above bound every row and
         // column the kernel reads from x or writes to y.
-        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, act, y, ldy) };
+        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, act, part.then, y, ldy) };
         return;
     }
-    portable(x, rows, ldx, w, cols, ks, start, y, ldy);
+    portable(
+        a,
+        w,
+        &Part {
+            act: None,
+            ..part.clone()
+        },
+        Out::new(y, ldy),
+    );
     if let Some(act) = act {
         act.rows(y, rows, n, ldy);
     }
-}
-
-thread_local! {
-    /// The first panel block of what this thread reads after its next product, if known.
-    static THEN: Cell<Option<(*const f32, usize)>> = const { Cell::new(None) };
 }
 
 /// Depth of the k-blocks of a product over `depth` inputs.
@@ -115,53 +174,17 @@ fn k_block(depth: usize) -> usize {
     if depth <= ONE_BLOCK { depth } else { KC }
 }
 
-/// The first panel block a product over columns `cols` and inputs `ks` of `w` reads.
-pub fn first_block<'a>(w: &'a PackedMatrix, cols: &Range<usize>, ks: &Range<usize>) -> &'a [f32] {
-    w.block(cols.start / NR, ks.start, k_block(ks.len()).min(ks.len()))
-}
-
-/// Tells this thread's next product (or [`crate::gemm::mlp`], its last product) that `block`
-/// is read right after it: its last pass then prefetches `block` into L2 with its own next
-/// blocks, so the following product's first tiles do not wait on L3. Products follow each other
-/// through ~30 MiB of weights per plan iteration (LeWM's ~70). Every product of the dynamics
-/// hints its successor: in-process A/B against no hints, 3 runs each, Fast-LeWM 0.5-3.9% and
-/// LeWM 1.8-3.1% less time per call. Only an address to prefetch: a hint that is stale or
-/// never used costs a wasted fetch.
-pub fn then_prefetch(block: &[f32]) {
-    THEN.with(|t| t.set(Some((block.as_ptr(), block.len()))));
-}
-
-/// The pending [`then_prefetch`] hint, cleared.
-pub(crate) fn take_then() -> Option<(*const f32, usize)> {
-    THEN.with(Cell::take)
-}
-
-/// Re-arms a hint taken with [`take_then`] (an MLP passes its caller's on to its last product).
-pub(crate) fn set_then(hint: Option<(*const f32, usize)>) {
-    THEN.with(|t| t.set(hint));
-}
-
-#[cfg(target_arch = "x86_64")]
-fn has_avx512() -> bool {
-    std::is_x86_feature_detected!("avx512f")
-        && std::is_x86_feature_detected!("avx512dq")
-        && std::is_x86_feature_detected!("fma")
+/// The first panel block a product over columns from `col` (a panel boundary) and inputs `ks`
+/// of `w` reads: what to prefetch when that product comes next.
+pub fn first_block(w: &PackedMatrix, col: usize, ks: &Range<usize>) -> Then {
+    Then::block(w.block(col / NR, ks.start, k_block(ks.len()).min(ks.len())))
 }
 
 /// The bounds every part product checks before its unchecked kernel: the bias covers the
-/// columns, and `rows` rows of `kw` inputs in `x` and of `cols.len()` outputs in `y` exist at
-/// their strides. `rows` is at least 1.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_operands(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    kw: usize,
-    y: &[f32],
-    ldy: usize,
-    cols: &Range<usize>,
-    start: Start,
-) {
+/// columns, and `a.rows` rows of `kw` inputs in `a` and of `cols.len()` outputs in `y` exist at
+/// their strides. `a.rows` is at least 1.
+pub(crate) fn check_operands(a: Lhs, kw: usize, y: &[f32], ldy: usize, cols: &Range<usize>, start: Start) {
+    let (x, rows, ldx) = (a.x, a.rows, a.ld);
     let n = cols.len();
     if let Start::Bias(b) = start {
         assert!(b.len() >= cols.end, "matmul: bias shorter than the columns");
@@ -172,19 +195,12 @@ pub(crate) fn check_operands(
 }
 
 /// The same product without SIMD intrinsics (any CPU; also the kernel's test reference for the
-/// panel walk).
-#[allow(clippy::too_many_arguments)]
-pub fn portable(
-    x: &[f32],
-    rows: usize,
-    ldx: usize,
-    w: &PackedMatrix,
-    cols: Range<usize>,
-    ks: Range<usize>,
-    start: Start,
-    y: &mut [f32],
-    ldy: usize,
-) {
+/// panel walk). `part.act` and `part.then` are not applied here: [`matmul_part`] applies the
+/// activation after, and there is nothing to prefetch for.
+pub fn portable(a: Lhs, w: &PackedMatrix, part: &Part, y: Out) {
+    let (x, rows, ldx) = (a.x, a.rows, a.ld);
+    let (y, ldy) = (y.y, y.ld);
+    let (cols, ks, start) = (part.cols.clone(), part.ks.clone(), part.start);
     let n = cols.len();
     if let Start::Bias(b) = start {
         for r in 0..rows {
@@ -215,7 +231,7 @@ mod avx512 {
 
     use std::ops::Range;
 
-    use super::{MR, Start};
+    use super::{MR, Start, Then};
     use crate::gelu::{Activation, wide};
     use crate::packed::{NR, PackedMatrix};
     /// AVX-512 registers per panel row.
@@ -237,6 +253,7 @@ mod avx512 {
         ks: Range<usize>,
         start: Start,
         act: Option<Activation>,
+        then: Then,
         y: &mut [f32],
         ldy: usize,
     ) {
@@ -245,7 +262,7 @@ mod avx512 {
         let tiles = rows.div_ceil(MR);
         let kcb = super::k_block(ks.len());
         // After the last pass: the next product's first block, where the caller said.
-        let then = super::take_then();
+        let then = then.0;
         for k0 in ks.clone().step_by(kcb) {
             let kc = kcb.min(ks.end - k0);
             for p in p0..p1 {
@@ -347,7 +364,7 @@ mod avx512 {
         // One pointer per row, so each broadcast addresses `row + 4 kk + displacement`.
         let rows: [*const f32; R] = std::array::from_fn(|i| unsafe { a.add(i * lda) });
         // k-step `kk`: one panel row against every row's `a[kk]` (a macro: a closure here
-        // does not inherit the AVX-512 target features and measured 3% slower).
+        // does not inherit the AVX-512 target features).
         macro_rules! step {
             ($kk:expr) => {
                 unsafe {
@@ -364,8 +381,7 @@ mod avx512 {
         }
         // Steps in groups of four, the prefetch test once per group: a k-step at a time the
         // row addresses and that test were ~10 scalar instructions per 24 FMAs, competing for
-        // the FMA ports (`predict_time paper 40 fast-lewm f32 terminal`, alternated: 1.288 ->
-        // 1.254 s, medians of 8; groups of two or eight measured slower in `kernel_bench`).
+        // the FMA ports.
         let groups = kc / GROUP;
         let per_group = lines.div_ceil(groups.max(1));
         let (mut issued, mut kk) = (0, 0);
@@ -439,9 +455,10 @@ mod tests {
         // Poison the gaps between rows: they must survive untouched.
         let mut y = vec![f32::NAN; rows.max(1) * ldy];
         if simd {
-            matmul_bias(&x, rows, ldx, &packed, &b, &mut y, ldy);
+            matmul_bias(Lhs::new(&x, rows, ldx), &packed, &b, Out::new(&mut y, ldy), Then::NONE);
         } else {
-            portable(&x, rows, ldx, &packed, 0..n, 0..k, Start::Bias(&b), &mut y, ldy);
+            let part = Part::whole(k, n, &b, Then::NONE);
+            portable(Lhs::new(&x, rows, ldx), &packed, &part, Out::new(&mut y, ldy));
         }
         let want = naive(&x, rows, ldx, &w, &b, k, n);
         for r in 0..rows {
@@ -494,10 +511,17 @@ mod tests {
         let want = naive(&x, rows, k, &w, &b, k, n);
         for simd in [true, false] {
             let run = |x: &[f32], cols: Range<usize>, ks: Range<usize>, start: Start, y: &mut [f32], ldy: usize| {
+                let part = Part {
+                    cols,
+                    ks,
+                    start,
+                    act: None,
+                    then: Then::NONE,
+                };
                 if simd {
-                    matmul_part(x, rows, k, &packed, cols, ks, start, None, y, ldy)
+                    matmul_part(Lhs::new(x, rows, k), &packed, &part, Out::new(y, ldy))
                 } else {
-                    portable(x, rows, k, &packed, cols, ks, start, y, ldy)
+                    portable(Lhs::new(x, rows, k), &packed, &part, Out::new(y, ldy))
                 }
             };
             // Columns: the first panel, then the rest (a full and a masked panel) into one output.
@@ -531,21 +555,14 @@ mod tests {
                 // Scaled up so GELU and SiLU see their curved range, not just near 0.
                 let x: Vec<f32> = x.iter().map(|v| 4.0 * v).collect();
                 let mut want = vec![0f32; rows * n];
-                matmul_bias(&x, rows, k, &packed, &b, &mut want, n);
+                matmul_bias(Lhs::new(&x, rows, k), &packed, &b, Out::new(&mut want, n), Then::NONE);
                 act.slice(&mut want);
                 let mut got = vec![f32::NAN; rows * n];
-                matmul_part(
-                    &x,
-                    rows,
-                    k,
-                    &packed,
-                    0..n,
-                    0..k,
-                    Start::Bias(&b),
-                    Some(act),
-                    &mut got,
-                    n,
-                );
+                let part = Part {
+                    act: Some(act),
+                    ..Part::whole(k, n, &b, Then::NONE)
+                };
+                matmul_part(Lhs::new(&x, rows, k), &packed, &part, Out::new(&mut got, n));
                 for (i, (g, e)) in got.iter().zip(&want).enumerate() {
                     assert!(
                         (g - e).abs() <= 1e-5 * e.abs().max(1.0),
@@ -560,7 +577,13 @@ mod tests {
     fn empty_inner_dimension_gives_the_bias() {
         let packed = PackedMatrix::new(&[], 0, 3);
         let mut y = vec![0f32; 6];
-        matmul_bias(&[], 2, 0, &packed, &[1.0, 2.0, 3.0], &mut y, 3);
+        matmul_bias(
+            Lhs::new(&[], 2, 0),
+            &packed,
+            &[1.0, 2.0, 3.0],
+            Out::new(&mut y, 3),
+            Then::NONE,
+        );
         assert_eq!(y, [1.0, 2.0, 3.0, 1.0, 2.0, 3.0]);
     }
 }

@@ -1,4 +1,4 @@
-//! LeWM dynamics (SPEC §2.3) rolled out for a chunk of candidates exactly as burn's
+//! LeWM dynamics (docs/model.md §2.3) rolled out for a chunk of candidates exactly as burn's
 //! `LewmDynamics::rollout`: step `len` runs the predictor on the window of the last `history`
 //! (latent, action) pairs, positions 0.. by place in the window, and appends
 //! `pred_proj(last token)`.
@@ -11,7 +11,7 @@
 //!   layer are those of the previous step: only the new token is run. Once the window slides,
 //!   every token's position changes and the whole window is recomputed, so its keys/values
 //!   live only for their layer's attention, in an L2-sized buffer: written into the 22 MiB
-//!   cache they came back from L3 (LeWM 291 -> 270 and 315 -> 280 ms per call, interleaved);
+//!   cache they came back from L3;
 //! - in the last layer only the last token's output is read, so the other tokens stop after
 //!   their keys/values.
 //!
@@ -25,19 +25,20 @@ use gemm::Parallelism;
 
 use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
+use crate::bf16::Precision;
 use crate::error::EngineError;
 use crate::gelu::silu_slice;
-use crate::gemm::{ROW_TILE, gelu_mlp, linear, linear_part, read_next};
-use crate::kernel::Start;
+use crate::gemm::{Mode, ROW_TILE, gelu_mlp, linear, linear_part, next_block};
+use crate::kernel::{Lhs, Out, Part, Start, Then};
 use crate::norm::{layer_norm, modulated_row};
 use crate::packed::NR;
 use crate::scratch::{Scratch, grow};
 use crate::weights::{Affine, Dense, ProjectorWeights, param};
 
-/// Epsilon of the parameter-free LayerNorm the modulation applies to.
-const ADALN_EPS: f32 = 1e-6;
+/// Epsilon of the parameter-free LayerNorm the modulation applies to (the model's constant).
+const ADALN_EPS: f32 = fastlewm_model::ADALN_EPS as f32;
 /// Epsilon of the affine LayerNorms (attn_norm, mlp_norm, the predictor's final norm).
-const NORM_EPS: f64 = 1e-5;
+const NORM_EPS: f64 = fastlewm_model::NORM_EPS;
 
 pub struct ConditionalBlockWeights {
     /// The qkv projection with attn_norm's affine folded in, split: the queries `[D, inner]`,
@@ -141,7 +142,18 @@ impl LewmWeights {
 
     /// Rolls out `c` candidates: `z` is `[c, D]` or one shared row `[1, D]`, `blocks`
     /// `[c, m, block_dim]` (the model's own blocks). Writes the m predicted latents `[c, m, D]`.
-    pub fn predict_chunk(&self, z: &[f32], blocks: &[f32], c: usize, m: usize, out: &mut [f32], s: &mut Scratch) {
+    /// Products run in `precision`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn predict_chunk(
+        &self,
+        z: &[f32],
+        blocks: &[f32],
+        c: usize,
+        m: usize,
+        out: &mut [f32],
+        s: &mut Scratch,
+        precision: Precision,
+    ) {
         let d = self.d;
         let hist = self.history;
         let depth = self.blocks.len();
@@ -160,10 +172,17 @@ impl LewmWeights {
         // Action tokens -> SiLU -> every block's modulation, once per action.
         let hidden = grow(&mut s.e, (c * m * self.action.first.d_out).max(ROW_TILE * widest));
         let act = grow(&mut s.g, c * m * d);
-        self.action.embed(blocks, c * m, hidden, act);
+        self.action.embed(blocks, c * m, hidden, act, precision);
         silu_slice(act);
         let mods = grow(&mut s.h, c * m * depth * mod_w);
-        linear(act, c * m, d, &self.adaln, mods, depth * mod_w, Parallelism::None);
+        let mods_out = Out::new(mods, depth * mod_w);
+        linear(
+            Lhs::new(act, c * m, d),
+            &self.adaln,
+            mods_out,
+            Mode::new(precision),
+            Parallelism::None,
+        );
 
         let kv_row = 2 * inner_max;
         let kv = grow(&mut s.kv, depth * c * hist * kv_row);
@@ -256,32 +275,24 @@ impl LewmWeights {
                     } else {
                         (&mut kv[kv0 + 2 * g * gw..], cache_stride)
                     };
-                    read_next(&b.q, qc.start, 0..d);
-                    linear_part(
-                        u,
-                        kv_rows,
-                        d,
-                        &b.kv,
-                        kc,
-                        0..d,
-                        Start::Bias(&b.kv.b),
-                        None,
-                        kv_out,
-                        kv_stride,
-                    );
-                    read_next(&b.out, 0, qc.clone());
-                    linear_part(
-                        &u[q_off..],
-                        rows,
-                        q_ld,
-                        &b.q,
-                        qc.clone(),
-                        0..d,
-                        Start::Bias(&b.q.b),
-                        None,
-                        qs,
-                        gw,
-                    );
+                    let keys = Part {
+                        cols: kc,
+                        ks: 0..d,
+                        start: Start::Bias(&b.kv.b),
+                        act: None,
+                        then: next_block(&b.q, qc.start, 0..d, precision),
+                    };
+                    let kv_dst = Out::new(kv_out, kv_stride);
+                    linear_part(Lhs::new(u, kv_rows, d), &b.kv, &keys, kv_dst, precision);
+                    let queries = Part {
+                        cols: qc.clone(),
+                        ks: 0..d,
+                        start: Start::Bias(&b.q.b),
+                        act: None,
+                        then: next_block(&b.out, 0, qc.clone(), precision),
+                    };
+                    let q_src = Lhs::new(&u[q_off..], rows, q_ld);
+                    linear_part(q_src, &b.q, &queries, Out::new(qs, gw), precision);
                     let kv_ref: &[f32] = if window { window_kv } else { kv };
                     for r in 0..rows {
                         let (cand, p) = row_pos(r, compact);
@@ -303,13 +314,19 @@ impl LewmWeights {
                             &mut ctx[r * gw..(r + 1) * gw],
                         );
                     }
-                    let start = if g == 0 { Start::Bias(&b.out.b) } else { Start::Add };
-                    if (g + 1) * gw < inner {
-                        read_next(&b.kv, 2 * (g + 1) * gw, 0..d);
+                    let then = if (g + 1) * gw < inner {
+                        next_block(&b.kv, 2 * (g + 1) * gw, 0..d, precision)
                     } else {
-                        read_next(&b.fc1, 0, 0..d);
-                    }
-                    linear_part(ctx, rows, gw, &b.out, 0..d, qc, start, None, y, d);
+                        next_block(&b.fc1, 0, 0..d, precision)
+                    };
+                    let share = Part {
+                        cols: 0..d,
+                        ks: qc,
+                        start: if g == 0 { Start::Bias(&b.out.b) } else { Start::Add },
+                        act: None,
+                        then,
+                    };
+                    linear_part(Lhs::new(ctx, rows, gw), &b.out, &share, Out::new(y, d), precision);
                 }
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
@@ -331,11 +348,11 @@ impl LewmWeights {
                     );
                 }
                 layer_norm(&y[..rows * d], d, NORM_EPS as f32, &mut u[..rows * d]);
-                match self.blocks.get(l + 1) {
-                    Some(next) => read_next(&next.kv, 0, 0..d),
-                    None => read_next(&self.pred_proj.fc1, 0, 0..d),
-                }
-                gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y);
+                let then = match self.blocks.get(l + 1) {
+                    Some(next) => next_block(&next.kv, 0, 0..d, precision),
+                    None => next_block(&self.pred_proj.fc1, 0, 0..d, precision),
+                };
+                gelu_mlp(u, rows, &b.fc1, &b.fc2, hidden, y, Mode::new(precision).then(then));
                 for r in 0..rows {
                     let (cand, p) = row_pos(r, compact);
                     let gate = &m_at(cand, p)[5 * d..6 * d];
@@ -350,10 +367,11 @@ impl LewmWeights {
             debug_assert_eq!(rows_now, c);
             layer_norm(&x[..c * d], d, NORM_EPS as f32, &mut u[..c * d]);
             let p = &self.pred_proj;
-            if let Some(first) = self.blocks.first().filter(|_| len < m) {
-                read_next(&first.kv, 0, 0..d);
-            }
-            gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y);
+            let then = match self.blocks.first().filter(|_| len < m) {
+                Some(first) => next_block(&first.kv, 0, 0..d, precision),
+                None => Then::NONE,
+            };
+            gelu_mlp(u, c, &p.fc1, &p.fc2, hidden, y, Mode::new(precision).then(then));
             for cand in 0..c {
                 out[(cand * m + len - 1) * d..(cand * m + len) * d].copy_from_slice(&y[cand * d..(cand + 1) * d]);
             }

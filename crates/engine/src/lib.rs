@@ -1,17 +1,17 @@
 //! fastlewm-engine: a fused, allocation-light fp32 CPU forward of trained world models for CEM
-//! planning (DESIGN §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
+//! planning (docs/design.md §4). Weights come from a loaded burn [`fastlewm_model::WorldModel`]; the
 //! burn forward stays the reference, and the tests hold this one to it.
 //!
 //! Reading order: `cpu` (feature checks) -> `gelu` (activations) -> `norm` -> `packed` and `kernel` (the
 //! micro-kernel) -> `gemm` (products, fused MLP) -> `attention`
 //! -> `weights` (extraction and folding) -> `transformer` -> `vit` (encoder) -> `action` ->
 //! `fast_lewm` -> `predictor` -> `lewm` -> `schedule` (the threads' shares) -> `engine` (the planner
-//! interface) -> `flops` and `timing`.
+//! interface) -> `select` (fused or burn) -> `flops`. Timing and benchmarks live in crates/bench.
 
 pub mod action;
 pub mod attention;
 pub mod bf16;
-mod cpu;
+pub mod cpu;
 pub mod engine;
 mod error;
 pub mod fast_lewm;
@@ -27,7 +27,7 @@ pub mod predictor;
 pub mod random;
 pub mod schedule;
 pub mod scratch;
-pub mod timing;
+pub mod select;
 pub mod transformer;
 pub mod vit;
 pub mod weights;
@@ -37,4 +37,4 @@ pub use engine::Engine;
 pub use error::EngineError;
 pub use flops::{DynamicsFlops, dynamics_flops, plan_dynamics_flops};
 pub use random::randomise;
-pub use timing::{PlanTimes, time_plan};
+pub use select::{EngineKind, planning_model};

@@ -41,7 +41,7 @@ macro_rules! dispatched {
         $(#[$doc])*
         pub fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if crate::cpu::avx512_fma() {
+            if crate::cpu::wide() {
                 // SAFETY: the CPU has the features `$wide` is compiled for.
                 unsafe { $wide($($arg),*) };
                 return;

@@ -1,4 +1,4 @@
-//! Fast-LeWM's parallel predictor (SPEC §2.4) over the wanted prefixes of one task's candidates
+//! Fast-LeWM's parallel predictor (docs/model.md §2.4) over the wanted prefixes of one task's candidates
 //! (the engine runs one share of the candidates per thread).
 //!
 //! Why the rows of a whole task and not those of one prefix chunk: the predictor's ~33 MiB of
@@ -8,15 +8,17 @@
 //! population shares one pass, measured no faster: its partial sums and modulations cross
 //! between the cores' caches, and it synchronises the threads at every block.)
 
+use crate::bf16::Precision;
 use crate::fast_lewm::ModulatedBlockWeights;
 use crate::gelu::Activation;
-use crate::gemm::{ROW_TILE, gelu_mlp, mlp, read_next, row_tiles};
+use crate::gemm::{Mode, ROW_TILE, gelu_mlp, mlp, next_block, row_tiles};
+use crate::kernel::{Lhs, Then};
 use crate::norm::{layer_norm, modulated_row};
 use crate::scratch::{Scratch, grow};
 use crate::weights::Dense;
 
-/// Epsilon of the predictor's parameter-free LayerNorm.
-const ADALN_EPS: f32 = 1e-6;
+/// Epsilon of the predictor's parameter-free LayerNorm (the model's constant).
+const ADALN_EPS: f32 = fastlewm_model::ADALN_EPS as f32;
 
 /// The first block's modulation head for an anchor `z` shared by every row, giving the MLP's
 /// input and the gate (`[.., 2D]`) instead of shift, scale and gate (`[.., 3D]`).
@@ -53,7 +55,8 @@ pub fn shared_anchor_head(block: &ModulatedBlockWeights, z: &[f32]) -> Dense {
 /// the form the modulation heads read (normed, SiLU'd); `z` `[rows, D]` is the residual stream,
 /// each row's anchor latent on entry and its predicted latent on return. Block by block in row
 /// tiles (modulation head, LN + modulate, MLP, gated residual) that stay in cache. `first`:
-/// the first block's [`shared_anchor_head`] when every row starts at the same anchor.
+/// the first block's [`shared_anchor_head`] when every row starts at the same anchor;
+/// `precision` the products' number format.
 pub fn run(
     blocks: &[ModulatedBlockWeights],
     first: Option<&Dense>,
@@ -61,6 +64,7 @@ pub fn run(
     prefixes: &[f32],
     z: &mut [f32],
     s: &mut Scratch,
+    precision: Precision,
 ) {
     let rows = z.len() / d;
     for (i, b) in blocks.iter().enumerate() {
@@ -71,11 +75,11 @@ pub fn run(
         let tiles = row_tiles(rows).count();
         for (ti, (start, n)) in row_tiles(rows).enumerate() {
             // Each MLP's last product prefetches the first weights of what follows it.
-            read_next(&b.fc1, 0, 0..d);
+            let mode = Mode::new(precision).then(next_block(&b.fc1, 0, 0..d, precision));
             let m = grow(&mut s.d, n * width);
             let hidden = grow(&mut s.e, hidden_len);
-            let p = &prefixes[start * d..(start + n) * d];
-            mlp(p, n, &b.mod_fc1, Activation::Silu, head, hidden, m);
+            let p = Lhs::new(&prefixes[start * d..(start + n) * d], n, d);
+            mlp(p, &b.mod_fc1, Activation::Silu, head, hidden, m, mode);
             let zt = &mut z[start * d..(start + n) * d];
             let u = grow(&mut s.g, n * d);
             for ((zi, mi), ui) in zt.chunks_exact(d).zip(m.chunks_exact(width)).zip(u.chunks_exact_mut(d)) {
@@ -87,12 +91,12 @@ pub fn run(
             }
             let y = grow(&mut s.f, n * d);
             let hidden = grow(&mut s.e, hidden_len);
-            match (ti + 1 < tiles, blocks.get(i + 1)) {
-                (true, _) => read_next(&b.mod_fc1, 0, 0..d),
-                (false, Some(next)) => read_next(&next.mod_fc1, 0, 0..d),
-                (false, None) => {}
-            }
-            gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y);
+            let then = match (ti + 1 < tiles, blocks.get(i + 1)) {
+                (true, _) => next_block(&b.mod_fc1, 0, 0..d, precision),
+                (false, Some(next)) => next_block(&next.mod_fc1, 0, 0..d, precision),
+                (false, None) => Then::NONE,
+            };
+            gelu_mlp(u, n, &b.fc1, &b.fc2, hidden, y, Mode::new(precision).then(then));
             for ((zi, mi), yi) in zt.chunks_exact_mut(d).zip(m.chunks_exact(width)).zip(y.chunks_exact(d)) {
                 let gate = &mi[width - d..];
                 zi.iter_mut().zip(gate).zip(yi).for_each(|((z, g), y)| *z += g * y);

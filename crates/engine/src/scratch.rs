@@ -8,13 +8,12 @@ use crate::pages::PageBuf;
 /// A growable buffer of floats; from HUGE_FROM on it lives on 2 MiB pages ([`PageBuf`]).
 /// LeWM's key/value cache (22 MiB per 150 candidates) and modulations (20 MiB) are read and
 /// written a row at a time across their whole span every rollout step: on 4 KiB pages nearly
-/// every such row was a TLB miss (`predict_time paper 6 lewm`: 1.57 -> 1.41 s, medians of 10
-/// interleaved runs).
+/// every such row was a TLB miss.
 #[derive(Default)]
 pub struct Buf(Option<PageBuf>);
 
-/// Smaller buffers stay on the heap: the hidden-layer tiles (~1.5 MiB) measured ~3% slower on
-/// a 2 MiB-aligned start, which shares its cache sets with the start of every weight matrix.
+/// Smaller buffers stay on the heap: a hidden-layer tile (~1.5 MiB) on a 2 MiB-aligned start
+/// shares its cache sets with the start of every weight matrix.
 const HUGE_FROM: usize = 4 << 20;
 
 impl Buf {

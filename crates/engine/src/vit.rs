@@ -1,4 +1,4 @@
-//! The image encoder (ViT + projector) of SPEC §2.1: uint8 frames -> ImageNet normalisation ->
+//! The image encoder (ViT + projector) of docs/model.md §2.1: uint8 frames -> ImageNet normalisation ->
 //! patch rows -> pre-norm blocks -> CLS token -> final LayerNorm (folded into the projector's
 //! first linear) -> projector with its eval BatchNorm folded in. Runs once or twice per plan:
 //! each thread takes a share of the token rows through every block, attention by GEMM per head.
@@ -13,7 +13,8 @@ use rayon::prelude::*;
 
 use crate::attention::attend_all;
 use crate::error::EngineError;
-use crate::gemm::{all_threads, gelu_mlp, linear, tiles_of};
+use crate::gemm::{Mode, all_threads, gelu_mlp, linear, tiles_of};
+use crate::kernel::{Lhs, Out};
 use crate::norm::layer_norm;
 use crate::schedule::split_rows;
 use crate::scratch::{Scratch, ScratchPool, grow};
@@ -114,12 +115,10 @@ impl VitWeights {
             let tokens = &mut x[fr * t * w..(fr + 1) * t * w];
             tokens[..w].copy_from_slice(&self.cls);
             linear(
-                patch,
-                patches,
-                patch_len,
+                Lhs::new(patch, patches, patch_len),
                 &self.patch_embed,
-                &mut tokens[w..],
-                w,
+                Out::new(&mut tokens[w..], w),
+                Mode::default(),
                 all_threads(),
             );
             tokens[w..].iter_mut().zip(&self.pos).for_each(|(v, p)| *v += p);
@@ -142,7 +141,13 @@ impl VitWeights {
                 if let Some(b) = self.blocks.get(l) {
                     let normed = grow(&mut s.c, r.len() * w);
                     layer_norm(xr, w, b.eps, normed);
-                    linear(normed, r.len(), w, &b.qkv, qr, next_width, Parallelism::None);
+                    linear(
+                        Lhs::new(normed, r.len(), w),
+                        &b.qkv,
+                        Out::new(qr, next_width),
+                        Mode::default(),
+                        Parallelism::None,
+                    );
                 }
                 pool.put(s);
             });
@@ -160,7 +165,7 @@ impl VitWeights {
         let p = &self.projector;
         let hidden = grow(h, crate::gemm::ROW_TILE * p.fc1.d_out);
         let mut z = vec![0f32; n * p.fc2.d_out];
-        gelu_mlp(cls, n, &p.fc1, &p.fc2, hidden, &mut z);
+        gelu_mlp(cls, n, &p.fc1, &p.fc2, hidden, &mut z, Mode::default());
         pool.put(main);
         z
     }
@@ -191,12 +196,18 @@ impl VitWeights {
         }
         let n = r.len();
         let h = grow(&mut s.g, n * w);
-        linear(ctx, n, inner, &b.out, h, w, Parallelism::None);
+        linear(
+            Lhs::new(ctx, n, inner),
+            &b.out,
+            Out::new(h, w),
+            Mode::default(),
+            Parallelism::None,
+        );
         x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
         let normed = grow(&mut s.c, n * w);
         layer_norm(x, w, b.eps, normed);
         let hidden = grow(&mut s.h, crate::gemm::ROW_TILE * b.fc1.d_out);
-        gelu_mlp(normed, n, &b.fc1, &b.fc2, hidden, h);
+        gelu_mlp(normed, n, &b.fc1, &b.fc2, hidden, h, Mode::default());
         x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
     }
 }

@@ -181,12 +181,18 @@ fn check_config(config: ModelConfig, seed: u64) {
                 let part = engine
                     .predict_outputs(&z, &blocks, batch, nblocks, Some(&wanted))
                     .unwrap();
-                let (diff, _) = rel_diff(&part, &fastlewm_plan::pick_outputs(&want, batch, outs, d, &wanted));
+                let (diff, _) = rel_diff(
+                    &part,
+                    &fastlewm_infer::pick_outputs(&want, batch, outs, d, &wanted).unwrap(),
+                );
                 assert!(
                     diff <= TOL,
                     "{kind:?}/{variant:?} outputs {wanted:?}: rel diff {diff:e}"
                 );
-                let (same, _) = rel_diff(&part, &fastlewm_plan::pick_outputs(&fused, batch, outs, d, &wanted));
+                let (same, _) = rel_diff(
+                    &part,
+                    &fastlewm_infer::pick_outputs(&fused, batch, outs, d, &wanted).unwrap(),
+                );
                 assert!(
                     same <= 1e-6,
                     "{kind:?}/{variant:?} outputs {wanted:?} vs all outputs: {same:e}"

@@ -1,4 +1,4 @@
-//! OGBench-Cube (`cube-single`, SPEC §4): a floating, position-controlled parallel gripper
+//! OGBench-Cube (`cube-single`, docs/model.md §4): a floating, position-controlled parallel gripper
 //! above a table picks up a free cube and places it at a goal, seen from the front camera.
 //!
 //! The original is a MuJoCo UR5e arm with a Robotiq 2F-85 gripper; this reproduces the task
@@ -21,6 +21,8 @@ use std::f64::consts::PI;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::RandomPolicy;
+use crate::spec::{EnvSpec, Episodes, PolicySpec};
 use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 pub use controller::{Command, Hand, WORKSPACE};
 pub use oracle::CubeOracle;
@@ -74,6 +76,26 @@ const STATE_COLUMNS: &[StateColumn] = &[
         width: 1,
     },
 ];
+
+/// Cube's registry entry.
+pub const SPEC: EnvSpec = EnvSpec {
+    name: "cube",
+    make: || Box::new(Cube::new()),
+    action_dim: 5,
+    policies: &[
+        PolicySpec {
+            name: "oracle",
+            make: |seed| Box::new(CubeOracle::new(seed)),
+        },
+        PolicySpec {
+            name: "random",
+            make: |seed| Box::new(RandomPolicy::new(seed)),
+        },
+    ],
+    episodes: Episodes { suite: 300, quick: 24 },
+    file_aliases: &["cube", "ogb"],
+    probes: &[],
+};
 
 /// The scene decoded from a state vector.
 #[derive(Debug, Clone, Copy, PartialEq)]

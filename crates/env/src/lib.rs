@@ -10,11 +10,13 @@ mod policy;
 pub mod pusht;
 pub mod reacher;
 mod registry;
+pub mod spec;
 pub mod two_room;
 
 pub use image::RgbImage;
 pub use policy::{Policy, RandomPolicy};
-pub use registry::{ENV_NAMES, make_env, make_policy, policy_names};
+pub use registry::{ENV_NAMES, ENVS, env_from_file_name, env_spec, make_env, make_policy, policy_names};
+pub use spec::{EnvSpec, Episodes, PolicySpec, Probe};
 
 /// Errors of environment construction and state handling.
 #[derive(Debug, thiserror::Error)]
@@ -68,7 +70,7 @@ pub trait Env: Send {
     fn state_dim(&self) -> usize {
         self.state_columns().iter().map(|c| c.width).sum()
     }
-    /// Steps per collected episode at most (the data policy's horizon, SPEC §4).
+    /// Steps per collected episode at most (the data policy's horizon, docs/model.md §4).
     fn max_episode_steps(&self) -> usize;
     /// Samples a new start state and goal from `seed`.
     fn reset(&mut self, seed: u64);

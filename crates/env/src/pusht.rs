@@ -1,4 +1,4 @@
-//! Push-T (stable-worldmodel `PushT`, SPEC §4): a kinematic circle pushes a T-shaped block
+//! Push-T (stable-worldmodel `PushT`, docs/model.md §4): a kinematic circle pushes a T-shaped block
 //! toward a target pose in a 512-px walled world with no gravity.
 //!
 //! Coordinates are the 512-px world's pixels (x right, y down), as pymunk and pygame use them
@@ -18,6 +18,8 @@ use rand_chacha::ChaCha8Rng;
 pub use expert::{PushTExpert, PushTWeak};
 pub use physics::Scene;
 
+use crate::RandomPolicy;
+use crate::spec::{EnvSpec, Episodes, PolicySpec, Probe};
 use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 
 /// Side of the square world, px.
@@ -64,6 +66,49 @@ const STATE_COLUMNS: &[StateColumn] = &[StateColumn {
     name: "state",
     width: STATE_DIM,
 }];
+
+/// PushT's registry entry.
+pub const SPEC: EnvSpec = EnvSpec {
+    name: "pusht",
+    make: || Box::new(PushT::new()),
+    action_dim: 2,
+    policies: &[
+        PolicySpec {
+            name: "expert",
+            make: |seed| Box::new(PushTExpert::new(seed)),
+        },
+        PolicySpec {
+            name: "weak",
+            make: |seed| Box::new(PushTWeak::new(seed)),
+        },
+        PolicySpec {
+            name: "random",
+            make: |seed| Box::new(RandomPolicy::new(seed)),
+        },
+    ],
+    episodes: Episodes { suite: 300, quick: 24 },
+    file_aliases: &["pusht"],
+    probes: &[
+        Probe {
+            name: "agent location",
+            column: "state",
+            offsets: &[0, 1],
+            angle: false,
+        },
+        Probe {
+            name: "block location",
+            column: "state",
+            offsets: &[2, 3],
+            angle: false,
+        },
+        Probe {
+            name: "block angle",
+            column: "state",
+            offsets: &[4],
+            angle: true,
+        },
+    ],
+};
 
 /// The Push-T environment.
 #[derive(Debug, Clone)]

@@ -1,4 +1,4 @@
-//! Reacher (dm_control `reacher`, as stable-worldmodel wraps it; SPEC §4): a two-link planar
+//! Reacher (dm_control `reacher`, as stable-worldmodel wraps it; docs/model.md §4): a two-link planar
 //! arm on a table, torque-controlled at both joints, seen from a top-down camera.
 //!
 //! State = `[qpos shoulder, qpos wrist, qvel shoulder, qvel wrist]` (rad, rad/s), the
@@ -12,6 +12,8 @@ use std::f64::consts::PI;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::RandomPolicy;
+use crate::spec::{EnvSpec, Episodes, PolicySpec, Probe};
 use crate::{Env, EnvError, RgbImage, StateColumn, StepInfo, check_action};
 use dynamics::{ARM_LENGTH, FINGER_OFFSET, JOINT_DAMPING, Links, WRIST_LIMIT, physics_step};
 
@@ -30,6 +32,33 @@ const STATE_COLUMNS: &[StateColumn] = &[
     StateColumn { name: "qpos", width: 2 },
     StateColumn { name: "qvel", width: 2 },
 ];
+
+/// Reacher's registry entry.
+pub const SPEC: EnvSpec = EnvSpec {
+    name: "reacher",
+    make: || Box::new(Reacher::new()),
+    action_dim: 2,
+    policies: &[PolicySpec {
+        name: "random",
+        make: |seed| Box::new(RandomPolicy::new(seed)),
+    }],
+    episodes: Episodes { suite: 300, quick: 24 },
+    file_aliases: &["reacher", "dmc"],
+    probes: &[
+        Probe {
+            name: "shoulder angle",
+            column: "qpos",
+            offsets: &[0],
+            angle: true,
+        },
+        Probe {
+            name: "wrist angle",
+            column: "qpos",
+            offsets: &[1],
+            angle: true,
+        },
+    ],
+};
 
 /// The Reacher environment.
 #[derive(Debug, Clone)]

@@ -1,49 +1,60 @@
-use crate::cube::{Cube, CubeOracle};
-use crate::pusht::{PushT, PushTExpert, PushTWeak};
-use crate::reacher::Reacher;
-use crate::two_room::{TwoRoom, TwoRoomExpert};
-use crate::{Env, EnvError, Policy, RandomPolicy};
+//! The environments fastlewm knows: one [`EnvSpec`] line each, in the order reports list them.
+
+use crate::spec::EnvSpec;
+use crate::{Env, EnvError, Policy, cube, pusht, reacher, two_room};
+
+/// Every environment's entry.
+pub const ENVS: &[&EnvSpec] = &[&two_room::SPEC, &pusht::SPEC, &reacher::SPEC, &cube::SPEC];
 
 /// Every environment the registry knows, by name.
-pub const ENV_NAMES: &[&str] = &["two-room", "pusht", "reacher", "cube"];
+pub const ENV_NAMES: &[&str] = &{
+    let mut names = [""; ENVS.len()];
+    let mut i = 0;
+    while i < ENVS.len() {
+        names[i] = ENVS[i].name;
+        i += 1;
+    }
+    names
+};
+
+/// The entry of the environment `name`.
+pub fn env_spec(name: &str) -> Result<&'static EnvSpec, EnvError> {
+    ENVS.iter()
+        .copied()
+        .find(|s| s.name == name)
+        .ok_or_else(|| EnvError::UnknownEnv(name.to_string()))
+}
 
 /// Builds an environment by registry name.
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    match name {
-        "two-room" => Ok(Box::new(TwoRoom::new())),
-        "pusht" => Ok(Box::new(PushT::new())),
-        "reacher" => Ok(Box::new(Reacher::new())),
-        "cube" => Ok(Box::new(Cube::new())),
-        _ => Err(EnvError::UnknownEnv(name.to_string())),
-    }
+    Ok((env_spec(name)?.make)())
 }
 
 /// The data policies an environment offers; the first is its default.
-pub fn policy_names(env: &str) -> Result<&'static [&'static str], EnvError> {
-    match env {
-        "two-room" => Ok(&["expert", "random"]),
-        "pusht" => Ok(&["expert", "weak", "random"]),
-        "reacher" => Ok(&["random"]),
-        "cube" => Ok(&["oracle", "random"]),
-        _ => Err(EnvError::UnknownEnv(env.to_string())),
-    }
+pub fn policy_names(env: &str) -> Result<Vec<&'static str>, EnvError> {
+    Ok(env_spec(env)?.policy_names())
 }
 
 /// Builds a data-collection policy for `env` by name.
 pub fn make_policy(env: &str, policy: &str, seed: u64) -> Result<Box<dyn Policy>, EnvError> {
-    let known = policy_names(env)?;
-    match (env, policy) {
-        ("two-room", "expert") => Ok(Box::new(TwoRoomExpert::new(seed))),
-        ("pusht", "expert") => Ok(Box::new(PushTExpert::new(seed))),
-        ("cube", "oracle") => Ok(Box::new(CubeOracle::new(seed))),
-        ("pusht", "weak") => Ok(Box::new(PushTWeak::new(seed))),
-        (_, "random") => Ok(Box::new(RandomPolicy::new(seed))),
-        _ => Err(EnvError::UnknownPolicy {
+    let spec = env_spec(env)?;
+    match spec.policies.iter().find(|p| p.name == policy) {
+        Some(p) => Ok((p.make)(seed)),
+        None => Err(EnvError::UnknownPolicy {
             env: env.to_string(),
             policy: policy.to_string(),
-            known: known.join(", "),
+            known: spec.policy_names().join(", "),
         }),
     }
+}
+
+/// The environment a dataset file name suggests (`pusht_expert_train.h5` -> pusht), by the
+/// entries' file aliases.
+pub fn env_from_file_name(file: &std::path::Path) -> Option<&'static str> {
+    let name = file.file_name()?.to_string_lossy().to_lowercase();
+    ENVS.iter()
+        .find(|s| s.file_aliases.iter().any(|k| name.contains(k)))
+        .map(|s| s.name)
 }
 
 #[cfg(test)]
@@ -79,5 +90,42 @@ mod tests {
             err.contains("unknown policy 'oracle'") && err.contains("expert, random"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn every_entry_agrees_with_its_simulator() {
+        for spec in ENVS {
+            let env = (spec.make)();
+            assert_eq!(env.name(), spec.name);
+            assert_eq!(env.action_dim(), spec.action_dim, "{}", spec.name);
+            assert!(!spec.policies.is_empty(), "{}", spec.name);
+            for probe in spec.probes {
+                let idx = spec
+                    .probe_indices(probe)
+                    .unwrap_or_else(|| panic!("{}: {}", spec.name, probe.name));
+                assert!(idx.iter().all(|&i| i < env.state_dim()));
+            }
+        }
+        let pusht = env_spec("pusht").unwrap();
+        assert_eq!(pusht.probe_indices(&pusht.probes[2]), Some(vec![4]));
+        let reacher = env_spec("reacher").unwrap();
+        assert_eq!(reacher.probe_indices(&reacher.probes[1]), Some(vec![1]));
+        let bad = crate::spec::Probe {
+            name: "x",
+            column: "qpos",
+            offsets: &[2],
+            angle: false,
+        };
+        assert_eq!(reacher.probe_indices(&bad), None);
+    }
+
+    #[test]
+    fn file_names_map_to_their_env() {
+        let guess = |s: &str| env_from_file_name(std::path::Path::new(s));
+        assert_eq!(guess("/data/pusht_expert_train.h5"), Some("pusht"));
+        assert_eq!(guess("tworoom.h5"), Some("two-room"));
+        assert_eq!(guess("dmc_reacher_random.h5"), Some("reacher"));
+        assert_eq!(guess("ogbench_cube_single.h5"), Some("cube"));
+        assert_eq!(guess("unrelated.h5"), None);
     }
 }

@@ -1,4 +1,4 @@
-//! Two-Room navigation (stable-worldmodel `TwoRoom-v1`, LeWM-era constants; SPEC §4).
+//! Two-Room navigation (stable-worldmodel `TwoRoom-v1`, LeWM-era constants; docs/model.md §4).
 //!
 //! A point agent in a 224-px world split by a vertical wall with one door. Everything is
 //! defined in 224-px world coordinates (x = column, y = row); other image sizes render the
@@ -11,6 +11,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
+use crate::RandomPolicy;
+use crate::spec::{EnvSpec, Episodes, PolicySpec, Probe};
 use crate::{Env, EnvError, Policy, RgbImage, StateColumn, StepInfo, check_action, check_state};
 
 /// Side of the square world and of the reference image, in px.
@@ -48,6 +50,31 @@ const STATE_COLUMNS: &[StateColumn] = &[StateColumn {
     name: "proprio",
     width: 2,
 }];
+
+/// Two-Room's registry entry.
+pub const SPEC: EnvSpec = EnvSpec {
+    name: "two-room",
+    make: || Box::new(TwoRoom::new()),
+    action_dim: 2,
+    policies: &[
+        PolicySpec {
+            name: "expert",
+            make: |seed| Box::new(TwoRoomExpert::new(seed)),
+        },
+        PolicySpec {
+            name: "random",
+            make: |seed| Box::new(RandomPolicy::new(seed)),
+        },
+    ],
+    episodes: Episodes { suite: 1000, quick: 40 },
+    file_aliases: &["tworoom", "two_room", "two-room"],
+    probes: &[Probe {
+        name: "agent location",
+        column: "proprio",
+        offsets: &[0, 1],
+        angle: false,
+    }],
+};
 
 /// Clamp range of the agent centre: the border plus one radius.
 const POS_MIN: f32 = BORDER + AGENT_RADIUS;
@@ -95,7 +122,7 @@ impl TwoRoom {
         (WALL_CENTER - WALL_HALF - AGENT_RADIUS..=WALL_CENTER + WALL_HALF + AGENT_RADIUS).contains(&x)
     }
 
-    /// One kinematic update, exactly as SPEC §4: clip, move, clamp to the border, then the
+    /// One kinematic update, exactly as docs/model.md §4: clip, move, clamp to the border, then the
     /// wall rule (a position test on the new point, not a swept test).
     pub fn next_position(p: [f32; 2], action: [f32; 2]) -> [f32; 2] {
         let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
@@ -288,7 +315,7 @@ fn render(agent: [f32; 2], img: &mut RgbImage) {
 
 // ---------------------------------------------------------------- expert policy
 
-/// The noisy expert of SPEC §4: head for the door centre while the target is in the other
+/// The noisy expert of docs/model.md §4: head for the door centre while the target is in the other
 /// room and the door is farther than [`DOOR_REACH_TOL`], otherwise for the target; unit
 /// direction plus N(0, 2^2) noise per component, clipped to [-1, 1].
 pub struct TwoRoomExpert {

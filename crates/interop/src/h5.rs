@@ -1,4 +1,4 @@
-//! stable-worldmodel HDF5 datasets (SPEC §3.1) <-> our datasets, streaming.
+//! stable-worldmodel HDF5 datasets (docs/model.md §3.1) <-> our datasets, streaming.
 //!
 //! An SWM file holds one row per env step as top-level datasets: `pixels` (N, S, S, 3) uint8
 //! (Blosc-lz4, byte shuffle, chunks of 100 rows), `action` (N, A) with NaN on each episode's

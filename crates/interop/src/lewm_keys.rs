@@ -1,4 +1,4 @@
-//! Every key of LeWM's state dict (SPEC §2: HF ViT `encoder.*`, `projector.net.*`,
+//! Every key of LeWM's state dict (docs/model.md §2: HF ViT `encoder.*`, `projector.net.*`,
 //! `action_encoder.*`, `predictor.*`, `pred_proj.net.*`) beside the parameter of our
 //! [`WorldModel`](fastlewm_model::WorldModel) it becomes, with the layout change between the two:
 //! PyTorch linears are `[out, in]` where burn's are `[in, out]`, the ViT's patch conv is our

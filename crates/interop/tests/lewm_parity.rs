@@ -1,4 +1,4 @@
-//! Checkpoint parity: a LeWM state dict written by PyTorch (`bench/lewm_parity/make_fixtures.py`,
+//! Checkpoint parity: a LeWM state dict written by PyTorch (`crates/interop/scripts/make_fixtures.py`,
 //! small config, random weights) imported into a run must reproduce PyTorch's latents,
 //! teacher-forced predictions, 5-step rollouts and CEM costs, on burn and on the fused engine.
 //! The committed fixtures always run; with a Python that has torch (`FASTLEWM_PYTHON`, else
@@ -170,7 +170,7 @@ fn fresh_fixtures_match_pytorch_when_torch_is_available() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/lewm_parity/make_fixtures.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/make_fixtures.py");
     let out = Command::new(&py)
         .arg(&script)
         .args(["--seed", "7", "--out"])

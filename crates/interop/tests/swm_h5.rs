@@ -1,5 +1,5 @@
 //! stable-worldmodel HDF5 import/export (feature `hdf5`): a file written by h5py with
-//! hdf5plugin's Blosc (committed fixture, `bench/lewm_parity/make_swm_h5.py`), the export ->
+//! hdf5plugin's Blosc (committed fixture, `crates/interop/scripts/make_swm_h5.py`), the export ->
 //! import round trip, h5py reading our export (when a Python with h5py is available), and bad
 //! files (missing column, wrong shape, broken chunk, truncated file, inconsistent indices).
 #![cfg(feature = "hdf5")]
@@ -209,7 +209,7 @@ fn h5py_reads_our_export_when_available() {
     let ds = synthetic(&tmp.path().join("orig"));
     let file = tmp.path().join("orig.h5");
     export_h5(&ds, &file, false, &mut |_| {}).unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/lewm_parity/read_swm_h5.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/read_swm_h5.py");
     let out = Command::new(&py).arg(script).arg(&file).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)

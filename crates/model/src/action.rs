@@ -1,4 +1,4 @@
-//! Action-block embedding (SPEC §2.2): one token per block of `frameskip` primitive actions,
+//! Action-block embedding (docs/model.md §2.2): one token per block of `frameskip` primitive actions,
 //! Linear(5A -> 10) -> Linear(10 -> 768) -> SiLU -> Linear(768 -> D). The first two linears have
 //! no activation between them (LeWM's per-token conv followed by its MLP). Fast-LeWM embeds its
 //! action tokens with the same structure: the paper only says "embed each block to 192".

@@ -6,17 +6,24 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
 
+/// Epsilon of the parameter-free LayerNorm that AdaLN modulates (both predictors). The burn
+/// model and the fused engine both read it from here, so they cannot drift apart.
+pub const ADALN_EPS: f64 = 1e-6;
+/// Epsilon of the dynamics' affine LayerNorms (LeWM's pre-norms and final norm, the prefix
+/// encoder's blocks and final norm) and of the projectors' BatchNorm: PyTorch's default.
+pub const NORM_EPS: f64 = 1e-5;
+
 /// Which dynamics module sits behind the shared encoder.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelKind {
-    /// LeWM: one-step autoregressive conditional transformer, rolled out H times (SPEC §2.3).
+    /// LeWM: one-step autoregressive conditional transformer, rolled out H times (docs/model.md §2.3).
     Lewm,
     /// Fast-LeWM: action-prefix encoder + parallel predictor, all H latents in one pass (§2.4).
     FastLewm,
 }
 
-/// The paper's ablation variants (SPEC §2.4, Table "ablation").
+/// The paper's ablation variants (docs/model.md §2.4, Table "ablation").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {
@@ -29,6 +36,28 @@ pub enum Variant {
     /// LeWM with one action block of `horizon * frameskip` primitive actions: one model step
     /// jumps to t + 25.
     LongAction,
+}
+
+impl ModelKind {
+    /// The name reports, flags and run configs use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Lewm => "lewm",
+            ModelKind::FastLewm => "fast-lewm",
+        }
+    }
+}
+
+impl Variant {
+    /// The name reports, flags and run configs use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Full => "full",
+            Variant::TerminalOnly => "terminal-only",
+            Variant::NoStateToken => "no-state-token",
+            Variant::LongAction => "long-action",
+        }
+    }
 }
 
 impl std::str::FromStr for ModelKind {
@@ -63,7 +92,7 @@ impl std::str::FromStr for Variant {
     }
 }
 
-/// ViT encoder sizes (SPEC §2.1).
+/// ViT encoder sizes (docs/model.md §2.1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EncoderConfig {
     pub image_size: usize,
@@ -76,7 +105,7 @@ pub struct EncoderConfig {
     pub layer_norm_eps: f64,
 }
 
-/// Action embedder sizes (SPEC §2.2): Linear(5A -> bottleneck) -> Linear(bottleneck -> hidden)
+/// Action embedder sizes (docs/model.md §2.2): Linear(5A -> bottleneck) -> Linear(bottleneck -> hidden)
 /// -> SiLU -> Linear(hidden -> D). Fast-LeWM's action tokens use the same structure.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActionEmbedderConfig {
@@ -85,7 +114,7 @@ pub struct ActionEmbedderConfig {
     pub hidden: usize,
 }
 
-/// LeWM conditional predictor sizes (SPEC §2.3).
+/// LeWM conditional predictor sizes (docs/model.md §2.3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LewmConfig {
     pub depth: usize,
@@ -94,7 +123,7 @@ pub struct LewmConfig {
     pub mlp_dim: usize,
 }
 
-/// Fast-LeWM prefix encoder and parallel predictor sizes (SPEC §2.4).
+/// Fast-LeWM prefix encoder and parallel predictor sizes (docs/model.md §2.4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FastLewmConfig {
     pub state_hidden: usize,
@@ -165,7 +194,7 @@ impl ModelConfig {
             layer_norm_eps: 1e-12,
         };
         let (encoder, lewm, fast) = match name {
-            // SPEC §2.1 ViT-tiny at 224 px, dynamics exactly SPEC §2.3/§2.4.
+            // docs/model.md §2.1 ViT-tiny at 224 px, dynamics exactly docs/model.md §2.3/§2.4.
             "paper" => (vit(224, 14, 192, 12, 3), paper_lewm, paper_fast),
             // CPU preset: 64 px frames, 8x8 patches (64 + CLS tokens), half-depth ViT; paper
             // dynamics (the dynamics step is cheap next to the encoder on CPU).
@@ -291,6 +320,30 @@ impl ModelConfig {
         match self.variant {
             Variant::LongAction => self.frameskip * self.horizon,
             _ => self.frameskip,
+        }
+    }
+
+    /// (model, variant) names as reports print them.
+    pub fn names(&self) -> (&'static str, &'static str) {
+        (self.kind.name(), self.variant.name())
+    }
+
+    /// Length of one planner block, `frameskip * A` (a Long-Action model regroups five).
+    pub fn planner_block_dim(&self) -> usize {
+        self.frameskip * self.action_dim
+    }
+
+    /// Planner blocks covered by each output latent: 1, or H for Long-Action.
+    pub fn blocks_per_output(&self) -> usize {
+        self.block_steps() / self.frameskip
+    }
+
+    /// Sequential model calls per candidate to predict `blocks` planner blocks: Fast-LeWM one
+    /// pass, LeWM one call per output latent.
+    pub fn model_calls_per_candidate(&self, blocks: usize) -> usize {
+        match self.kind {
+            ModelKind::FastLewm => 1,
+            ModelKind::Lewm => blocks / self.blocks_per_output(),
         }
     }
 

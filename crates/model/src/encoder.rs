@@ -1,4 +1,4 @@
-//! The shared image encoder (SPEC §2.1): uint8 frames -> ImageNet normalisation -> ViT -> CLS
+//! The shared image encoder (docs/model.md §2.1): uint8 frames -> ImageNet normalisation -> ViT -> CLS
 //! token of the last hidden state. The projector that turns the CLS token into the latent lives
 //! in `projector.rs`; the world model composes the two.
 

@@ -1,10 +1,10 @@
-//! Fast-LeWM dynamics (SPEC §2.4): an action-prefix encoder turns (z_t, a_1..a_H) into prefix
+//! Fast-LeWM dynamics (docs/model.md §2.4): an action-prefix encoder turns (z_t, a_1..a_H) into prefix
 //! tokens p_1..p_H (p_k sees z_t and a_1..a_k only), and a parallel predictor modulates copies
 //! of z_t by each prefix to give all H future latents in one pass, with no recurrence. There is
 //! no output projection: the predictor is a residual update of z_t, so a fresh model (AdaLN-zero)
 //! predicts "nothing moves".
 //!
-//! Choices where SPEC §2.4 is silent: action tokens use LeWM's embedder structure; the prefix
+//! Choices where docs/model.md §2.4 is silent: action tokens use LeWM's embedder structure; the prefix
 //! blocks' qkv has a bias and their LayerNorms eps 1e-5; dropout 0.1 acts on the attention
 //! weights, the attention output and inside the MLP (after GELU and after the second linear), as
 //! in LeWM's blocks; the predictor's parameter-free LayerNorm uses eps 1e-6.
@@ -14,13 +14,10 @@ use burn::prelude::*;
 use burn::tensor::activation::silu;
 
 use crate::action::ActionEmbedder;
-use crate::config::{ModelConfig, Variant};
+use crate::config::{ADALN_EPS, ModelConfig, NORM_EPS, Variant};
 use crate::layers::{
     AttentionShape, Mlp, TransformerBlock, layer_norm_plain, modulate, sinusoidal_positions, zero_linear,
 };
-
-/// Epsilon of the parameter-free LayerNorm in the parallel predictor (as in LeWM's blocks).
-const ADALN_EPS: f64 = 1e-6;
 
 /// The state token: MLP(z_t) = Linear(D, 768) -> SiLU -> Linear(768, D).
 #[derive(Module, Debug)]
@@ -62,9 +59,9 @@ impl PrefixTransformer {
         };
         Self {
             blocks: (0..c.fast.prefix_depth)
-                .map(|_| TransformerBlock::new(shape, c.fast.prefix_mlp_dim, 1e-5, device))
+                .map(|_| TransformerBlock::new(shape, c.fast.prefix_mlp_dim, NORM_EPS, device))
                 .collect(),
-            norm: LayerNormConfig::new(d).init(device),
+            norm: LayerNormConfig::new(d).with_epsilon(NORM_EPS).init(device),
         }
     }
 

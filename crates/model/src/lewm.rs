@@ -1,4 +1,4 @@
-//! LeWM dynamics (SPEC §2.3): a causal transformer over (latent, action) pairs whose blocks are
+//! LeWM dynamics (docs/model.md §2.3): a causal transformer over (latent, action) pairs whose blocks are
 //! conditioned on the action embedding by AdaLN-zero, followed by `pred_proj`. Token i of the
 //! output predicts the latent after action i. Trained teacher-forced; planned by rolling out one
 //! step at a time with the context cut to the last `history` pairs.
@@ -9,12 +9,9 @@ use burn::prelude::*;
 use burn::tensor::activation::silu;
 
 use crate::action::ActionEmbedder;
-use crate::config::ModelConfig;
+use crate::config::{ADALN_EPS, ModelConfig, NORM_EPS};
 use crate::layers::{AttentionShape, Mlp, SelfAttention, layer_norm_plain, learned, modulate, zero_linear};
 use crate::projector::Projector;
-
-/// Epsilon of the parameter-free LayerNorm the modulation is applied to.
-const ADALN_EPS: f64 = 1e-6;
 
 /// A DiT block: `x += gate_a * Attn(modulate(LN(x)))`, `x += gate_m * MLP(modulate(LN(x)))`,
 /// with shift/scale/gate from `SiLU -> Linear(D, 6D)` of the action embedding. The modulation
@@ -42,10 +39,10 @@ impl ConditionalBlock {
         };
         Self {
             adaln: zero_linear(d, 6 * d, device),
-            attn_norm: LayerNormConfig::new(d).init(device),
+            attn_norm: LayerNormConfig::new(d).with_epsilon(NORM_EPS).init(device),
             attn: SelfAttention::new(shape, device),
             attn_dropout: DropoutConfig::new(c.dropout).init(),
-            mlp_norm: LayerNormConfig::new(d).init(device),
+            mlp_norm: LayerNormConfig::new(d).with_epsilon(NORM_EPS).init(device),
             mlp: Mlp::new(d, c.lewm.mlp_dim, c.dropout, device),
         }
     }
@@ -77,7 +74,7 @@ impl LewmPredictor {
         Self {
             pos_embed: learned([1, c.history, c.latent_dim], device),
             blocks: (0..c.lewm.depth).map(|_| ConditionalBlock::new(c, device)).collect(),
-            norm: LayerNormConfig::new(c.latent_dim).init(device),
+            norm: LayerNormConfig::new(c.latent_dim).with_epsilon(NORM_EPS).init(device),
         }
     }
 

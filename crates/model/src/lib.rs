@@ -1,10 +1,11 @@
-//! fastlewm-model: the JEPA world models of SPEC §2 on burn.
+//! fastlewm-model: the JEPA world models of docs/model.md §2 on burn.
 //!
 //! Reading order: `config` (sizes and presets) -> `layers` (attention, MLP, blocks) ->
 //! `encoder` + `projector` (pixels -> latent) -> `action` (action blocks -> tokens) -> `lewm`
 //! (autoregressive baseline) -> `fast_lewm` (action-prefix encoder + parallel predictor) ->
 //! `sigreg` (anti-collapse regulariser) -> `world_model` (the interface trainers and planners
-//! use) -> `params` (parameter counting and gradient walks).
+//! use) -> `planning` (burn's forward behind `fastlewm_infer::PlanningModel`) -> `params`
+//! (parameter counting and gradient walks).
 
 pub mod action;
 pub mod config;
@@ -14,6 +15,7 @@ pub mod fast_lewm;
 pub mod layers;
 pub mod lewm;
 pub mod params;
+pub mod planning;
 pub mod projector;
 pub mod sigreg;
 pub mod world_model;
@@ -21,8 +23,9 @@ pub mod world_model;
 #[cfg(test)]
 mod world_model_tests;
 
-pub use config::{ModelConfig, ModelKind, PRESETS, Variant};
+pub use config::{ADALN_EPS, ModelConfig, ModelKind, NORM_EPS, PRESETS, Variant};
 pub use encoder::frames_tensor;
 pub use error::ModelError;
 pub use params::ParameterCounts;
+pub use planning::BurnPlanning;
 pub use world_model::{Dynamics, LossOutput, WorldModel};

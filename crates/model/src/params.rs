@@ -1,4 +1,4 @@
-//! Walking a module's trainable parameters by name: counts per part (SPEC §2.3 gives the exact
+//! Walking a module's trainable parameters by name: counts per part (docs/model.md §2.3 gives the exact
 //! LeWM numbers) and per-parameter gradient norms (to prove every parameter learns).
 //! BatchNorm running statistics are buffers, not parameters, and are skipped.
 

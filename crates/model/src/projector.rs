@@ -1,4 +1,4 @@
-//! The projector MLP of SPEC §2.1, Linear -> BatchNorm1d -> GELU -> Linear. The encoder uses it
+//! The projector MLP of docs/model.md §2.1, Linear -> BatchNorm1d -> GELU -> Linear. The encoder uses it
 //! to map the CLS token to the latent; LeWM uses a second one (`pred_proj`) on every predicted
 //! token. BatchNorm uses batch statistics over all rows in training (autodiff device and
 //! training flag set) and running statistics otherwise (eps 1e-5, momentum 0.1).
@@ -9,6 +9,8 @@
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::gelu;
+
+use crate::config::NORM_EPS;
 
 #[derive(Module, Debug)]
 pub struct Projector {
@@ -22,7 +24,7 @@ impl Projector {
         Self {
             fc1: LinearConfig::new(d_in, hidden).init(device),
             norm: BatchNormConfig::new(hidden)
-                .with_epsilon(1e-5)
+                .with_epsilon(NORM_EPS)
                 .with_momentum(0.1)
                 .init(device),
             fc2: LinearConfig::new(hidden, d_out).init(device),

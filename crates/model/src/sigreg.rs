@@ -1,4 +1,4 @@
-//! SIGReg (SPEC §2.5): an Epps-Pulley normality test on random 1-D projections of the latents.
+//! SIGReg (docs/model.md §2.5): an Epps-Pulley normality test on random 1-D projections of the latents.
 //! It compares the empirical characteristic function of each projection with the standard
 //! Gaussian's, exp(-t^2/2), on 17 knots in [0, 3], and is what keeps the JEPA from collapsing.
 
@@ -57,7 +57,7 @@ pub fn sigreg(z: Tensor<3>, projections: Tensor<2>) -> Tensor<1> {
 mod tests {
     use super::*;
 
-    /// The statistic written out with plain f64 loops, straight from SPEC §2.5.
+    /// The statistic written out with plain f64 loops, straight from docs/model.md §2.5.
     fn by_hand(z: &[Vec<Vec<f64>>], a: &[Vec<f64>]) -> f64 {
         let (t, w) = knots_and_weights();
         let (steps, batch, count) = (z.len(), z[0].len(), a[0].len());

@@ -84,7 +84,7 @@ fn lewm_paper_parameter_count_is_exact() {
 
 #[test]
 fn fast_lewm_paper_parameter_count() {
-    // Derived by hand from SPEC §2.4 (see PRESETS.md for the arithmetic).
+    // Derived by hand from docs/model.md §2.4 (see PRESETS.md for the arithmetic).
     let dev = Device::flex();
     let c = ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap();
     let counts = WorldModel::new(&c, &dev).unwrap().parameter_counts();

@@ -1,4 +1,4 @@
-//! The cross-entropy method exactly as LeWM's solver (SPEC §5): Gaussian sampling in
+//! The cross-entropy method exactly as LeWM's solver (docs/model.md §5): Gaussian sampling in
 //! z-scored action-block space, candidate 0 = the current mean, elite mean and unbiased std,
 //! no momentum, no clipping; the final mean is the plan.
 
@@ -6,6 +6,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+
+use crate::optimiser::{Optimiser, Solution};
 
 /// CEM budget and shape; the defaults are the paper's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -31,15 +33,6 @@ impl Default for CemConfig {
             init_std: 1.0,
         }
     }
-}
-
-/// The outcome of one solve.
-#[derive(Debug, Clone)]
-pub struct CemResult {
-    /// The final mean, `[horizon, block_dim]`, z-scored.
-    pub plan: Vec<f32>,
-    /// The lowest cost seen in each iteration.
-    pub best_cost: Vec<f32>,
 }
 
 /// Elite statistics: per-coordinate mean and unbiased standard deviation of the rows of
@@ -83,7 +76,7 @@ pub fn solve(
     block_dim: usize,
     seed: u64,
     mut cost: impl FnMut(&[f32], usize) -> Vec<f32>,
-) -> CemResult {
+) -> Solution {
     assert!(
         cfg.samples >= 1 && cfg.elites >= 1 && cfg.elites <= cfg.samples,
         "invalid CEM budget"
@@ -115,7 +108,21 @@ pub fn solve(
         best_cost.push(costs[elite[0]]);
         (mean, std) = elite_stats(&cands, dim, &elite);
     }
-    CemResult { plan: mean, best_cost }
+    Solution { plan: mean, best_cost }
+}
+
+impl Optimiser for CemConfig {
+    fn name(&self) -> &'static str {
+        "cem"
+    }
+
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn solve(&self, block_dim: usize, seed: u64, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
+        solve(self, block_dim, seed, cost)
+    }
 }
 
 #[cfg(test)]

@@ -1,8 +1,9 @@
-//! Planning costs (SPEC §2.4, §5) and the timed batched cost function CEM calls.
+//! Planning costs (docs/model.md §2.4, §5) and the timed batched cost function CEM calls.
 
 use std::time::{Duration, Instant};
 
-use crate::PlanningModel;
+use fastlewm_infer::PlanningModel;
+
 use crate::error::PlanError;
 
 /// Blocks after which self-consistency re-anchors (t + 10 with frameskip 5).
@@ -52,7 +53,7 @@ pub fn plan_costs(
     };
     let w = wanted.len();
     let t0 = Instant::now();
-    let zhat = model.predict_outputs(z0, cands, batch, nblocks, &wanted);
+    let zhat = model.predict_outputs(z0, cands, batch, nblocks, &wanted)?;
     timer.total += t0.elapsed();
     timer.calls += 1;
     let row = |z: &[f32], b: usize, o: usize, n: usize| z[(b * n + o) * d..(b * n + o + 1) * d].to_vec();
@@ -66,7 +67,7 @@ pub fn plan_costs(
             tail.extend_from_slice(&cands[(b * nblocks + CONSISTENCY_SPLIT) * bd..(b + 1) * nblocks * bd]);
         }
         let t0 = Instant::now();
-        let ztilde = model.predict_outputs(&anchors, &tail, batch, rest, &[rest - 1]);
+        let ztilde = model.predict_outputs(&anchors, &tail, batch, rest, &[rest - 1])?;
         timer.total += t0.elapsed();
         timer.calls += 1;
         for (b, c) in costs.iter_mut().enumerate() {

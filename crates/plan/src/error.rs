@@ -9,4 +9,6 @@ pub enum PlanError {
     Env(#[from] fastlewm_env::EnvError),
     #[error("{0}")]
     Mismatch(String),
+    #[error(transparent)]
+    Infer(#[from] fastlewm_infer::InferError),
 }

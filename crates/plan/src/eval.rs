@@ -1,4 +1,4 @@
-//! LeWM's evaluation protocol (SPEC §5) with the do-nothing and random baselines on the
+//! LeWM's evaluation protocol (docs/model.md §5) with the do-nothing and random baselines on the
 //! same start/goal pairs, and the timing of the paper's efficiency table.
 
 use rand::{Rng, SeedableRng};
@@ -9,7 +9,9 @@ use fastlewm_data::{Dataset, EvalPair, eval_pairs};
 use fastlewm_env::{Env, make_env};
 
 use crate::mpc::{Goal, PlanTiming, Planner, run_episode};
-use crate::{PlanError, PlanningModel};
+use fastlewm_infer::PlanningModel;
+
+use crate::PlanError;
 
 /// Protocol settings; the defaults are LeWM's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -119,7 +121,6 @@ pub type Progress<'a> = &'a mut dyn FnMut(usize, usize, f64);
 /// Evaluates `model` with the protocol on `ds` (its env, its start/goal rule).
 pub fn evaluate(
     model: &mut dyn PlanningModel,
-    names: (&str, &str),
     planner: &Planner,
     ds: &Dataset,
     cfg: &EvalConfig,
@@ -169,6 +170,7 @@ pub fn evaluate(
         progress(i + 1, successes, last_plan);
     }
     let n = records.len();
+    let names = model.names();
     let rate = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count() as f64 / n as f64;
     let plans = timing.plans.max(1) as f64;
     Ok(EvalReport {
@@ -187,7 +189,7 @@ pub fn evaluate(
             plans: timing.plans,
             dynamics_per_plan_s: timing.dynamics.as_secs_f64() / plans,
             cem_per_plan_s: timing.total.as_secs_f64() / plans,
-            model_calls_per_candidate: model.model_calls_per_candidate(planner.cem.horizon),
+            model_calls_per_candidate: model.model_calls_per_candidate(planner.horizon()),
         },
         per_episode: records,
     })

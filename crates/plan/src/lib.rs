@@ -1,16 +1,16 @@
-//! Goal-conditioned planning with a latent world model: CEM, costs, MPC and LeWM's
-//! evaluation protocol. Generic over [`PlanningModel`], so it compiles without the ML stack.
+//! Goal-conditioned planning with a latent world model: the planner seam ([`Optimiser`], CEM
+//! the default), costs, MPC and LeWM's evaluation protocol. Generic over
+//! [`fastlewm_infer::PlanningModel`], so it compiles without the ML stack.
 
 pub mod cem;
 pub mod cost;
 mod error;
 pub mod eval;
-pub mod exact;
-mod model;
 pub mod mpc;
+pub mod optimiser;
 
-pub use cem::{CemConfig, CemResult};
+pub use cem::CemConfig;
 pub use error::PlanError;
 pub use eval::{EvalConfig, EvalReport, evaluate, markdown_table};
-pub use model::{PlanningModel, pick_outputs};
 pub use mpc::{PlanTiming, Planner};
+pub use optimiser::{Optimiser, Solution};

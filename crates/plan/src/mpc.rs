@@ -1,14 +1,18 @@
-//! Model-predictive control: plan with CEM from the current frame, execute the whole plan
-//! (receding horizon = all 5 blocks, 25 env steps), replan, until success or budget.
+//! Model-predictive control: plan from the current frame (CEM unless another optimiser is
+//! chosen), execute the whole plan (receding horizon = all H blocks, H x frameskip env steps),
+//! replan, until success or budget.
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use fastlewm_data::ActionStats;
 use fastlewm_env::Env;
+use fastlewm_infer::PlanningModel;
 
-use crate::cem::{CemConfig, solve};
+use crate::PlanError;
+use crate::cem::CemConfig;
 use crate::cost::{DynamicsTimer, plan_costs};
-use crate::{PlanError, PlanningModel};
+use crate::optimiser::Optimiser;
 
 /// Accumulated planning time, split as in the paper's efficiency table.
 #[derive(Debug, Default, Clone, Copy)]
@@ -28,10 +32,10 @@ impl PlanTiming {
     }
 }
 
-/// CEM over z-scored action blocks plus what it takes to turn a plan into env actions.
+/// An optimiser over z-scored action blocks plus what it takes to turn a plan into env actions.
 #[derive(Debug, Clone)]
 pub struct Planner {
-    pub cem: CemConfig,
+    pub optimiser: Arc<dyn Optimiser>,
     /// Self-consistency weight (0 = terminal cost only).
     pub beta: f32,
     pub frameskip: usize,
@@ -39,6 +43,21 @@ pub struct Planner {
 }
 
 impl Planner {
+    /// LeWM's planner: CEM with `cem`.
+    pub fn cem(cem: CemConfig, beta: f32, frameskip: usize, stats: ActionStats) -> Self {
+        Planner {
+            optimiser: Arc::new(cem),
+            beta,
+            frameskip,
+            stats,
+        }
+    }
+
+    /// Action blocks per plan (H).
+    pub fn horizon(&self) -> usize {
+        self.optimiser.horizon()
+    }
+
     pub fn action_dim(&self) -> usize {
         self.stats.dim()
     }
@@ -62,17 +81,17 @@ impl Planner {
             )));
         }
         let t0 = Instant::now();
-        let z0 = model.encode(frame, 1);
+        let z0 = model.encode(frame, 1)?;
         let mut timer = DynamicsTimer::default();
         let mut failure = None;
-        let horizon = self.cem.horizon;
-        let result = solve(&self.cem, block, seed, |cands, n| {
-            match plan_costs(model, &z0, goal, cands, n, horizon, self.beta, &mut timer) {
-                Ok(c) => c,
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    vec![f32::INFINITY; n]
-                }
+        let horizon = self.horizon();
+        let result = self.optimiser.solve(block, seed, &mut |cands, n| match plan_costs(
+            model, &z0, goal, cands, n, horizon, self.beta, &mut timer,
+        ) {
+            Ok(c) => c,
+            Err(e) => {
+                failure.get_or_insert(e);
+                vec![f32::INFINITY; n]
             }
         });
         if let Some(e) = failure {
@@ -130,7 +149,7 @@ pub fn run_episode(
     let s = model.image_size();
     let mut timing = PlanTiming::default();
     let t0 = Instant::now();
-    let goal = model.encode(target.frame, 1);
+    let goal = model.encode(target.frame, 1)?;
     timing.total += t0.elapsed();
     let mut steps = 0;
     let mut replan = 0u64;

@@ -5,8 +5,11 @@
 use fastlewm_data::{ActionStats, CollectConfig, Dataset, collect};
 use fastlewm_plan::cost::DynamicsTimer;
 use fastlewm_plan::cost::plan_costs;
-use fastlewm_plan::exact::ExactTwoRoom;
 use fastlewm_plan::*;
+
+#[path = "support/exact_two_room.rs"]
+mod exact_two_room;
+use exact_two_room::ExactTwoRoom;
 
 fn dataset(dir: &std::path::Path) -> Dataset {
     let cfg = CollectConfig {
@@ -28,37 +31,20 @@ fn a_perfect_model_solves_the_protocol_far_above_do_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = dataset(tmp.path());
     let stats = ds.action_stats().unwrap();
-    let mut model = ExactTwoRoom {
-        stats: stats.clone(),
-        size: 64,
-        bias: 0.0,
+    let mut model = ExactTwoRoom::new(stats.clone(), 64);
+    let cem = CemConfig {
+        samples: 100,
+        iterations: 10,
+        elites: 10,
+        ..Default::default()
     };
-    let planner = Planner {
-        cem: CemConfig {
-            samples: 100,
-            iterations: 10,
-            elites: 10,
-            ..Default::default()
-        },
-        beta: 0.0,
-        frameskip: 5,
-        stats,
-    };
+    let planner = Planner::cem(cem, 0.0, 5, stats);
     let cfg = EvalConfig {
         episodes: 20,
         ..Default::default()
     };
     let mut calls = 0;
-    let report = evaluate(
-        &mut model,
-        ("exact", "full"),
-        &planner,
-        &ds,
-        &cfg,
-        &mut |_, _, _| calls += 1,
-        |_, _, _| {},
-    )
-    .unwrap();
+    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| calls += 1, |_, _, _| {}).unwrap();
     assert_eq!(calls, 20);
     assert_eq!(report.episodes, 20);
     eprintln!(

@@ -1,4 +1,4 @@
-//! Training the world models (SPEC §2.6): AdamW with decoupled weight decay, global
+//! Training the world models (docs/model.md §2.6): AdamW with decoupled weight decay, global
 //! grad-norm clipping, per-step warmup + cosine, an episode-level validation split, run
 //! directories with atomic checkpoints, and resume that continues exactly.
 
@@ -13,5 +13,5 @@ pub use error::TrainError;
 pub use run::{RunConfig, RunDir, TrainConfig};
 pub use trainer::{
     Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,
-    cpu_device, optimizer, train, train_step, validate,
+    cpu_device, epoch_steps, optimizer, split_clips, train, train_step, validate,
 };

@@ -18,7 +18,7 @@ use crate::TrainError;
 
 pub const RUN_FORMAT_VERSION: u32 = 1;
 
-/// Training hyperparameters (SPEC §2.6 defaults).
+/// Training hyperparameters (docs/model.md §2.6 defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     pub lr: f64,

@@ -1,4 +1,4 @@
-//! Learning-rate schedule of SPEC §2.6, per optimizer step: linear warmup from 0 over
+//! Learning-rate schedule of docs/model.md §2.6, per optimizer step: linear warmup from 0 over
 //! `max(1, floor(0.01 * total))` steps, then cosine to 0 at `total`.
 
 /// Warmup length for a run of `total` steps.

@@ -298,6 +298,24 @@ fn open_metrics(path: &Path, keep_until: u64) -> Result<std::fs::File, TrainErro
         .map_err(|e| TrainError::file(path, e))
 }
 
+/// The training and validation clips of `ds` for model `m`: episodes split by `val_fraction`
+/// and `seed`, then indexed into clips. The one place the split is made, so the trainer and
+/// anything that sizes a run (`train --epochs`) agree.
+pub fn split_clips(ds: &Dataset, m: &ModelConfig, val_fraction: f64, seed: u64) -> (ClipIndex, ClipIndex) {
+    let (train_eps, val_eps) = split_episodes(ds.episodes(), val_fraction, seed);
+    (
+        ClipIndex::new(ds, &train_eps, m.clip_frames(), m.block_steps()),
+        ClipIndex::new(ds, &val_eps, m.clip_frames(), m.block_steps()),
+    )
+}
+
+/// Optimizer steps in `epochs` passes over the training clips at `batch` clips per step (at
+/// least one step per epoch).
+pub fn epoch_steps(ds: &Dataset, m: &ModelConfig, val_fraction: f64, seed: u64, batch: usize, epochs: u64) -> u64 {
+    let (train, _) = split_clips(ds, m, val_fraction, seed);
+    epochs * (train.len() / batch.max(1)).max(1) as u64
+}
+
 /// Trains (or resumes) a run in `out` on `ds`.
 pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observer) -> Result<TrainOutcome, TrainError> {
     let (cfg, start) = prepare_run(out, ds, req)?;
@@ -305,9 +323,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
     let t = &cfg.train;
     let m = &cfg.model;
     let stats = &cfg.action_stats;
-    let (train_eps, val_eps) = split_episodes(ds.episodes(), t.val_fraction, t.seed);
-    let train_index = ClipIndex::new(ds, &train_eps, m.clip_frames(), m.block_steps());
-    let val_index = ClipIndex::new(ds, &val_eps, m.clip_frames(), m.block_steps());
+    let (train_index, val_index) = split_clips(ds, m, t.val_fraction, t.seed);
     if train_index.is_empty() {
         return Err(TrainError::file(
             &ds.dir,

@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
 use crate::commands::eval::write_json;
-use crate::engine::{EngineKind, load_run_for, model_names};
+use crate::engine::load_run_for;
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -42,8 +42,8 @@ pub struct Args {
     pub scale: usize,
     #[arg(long, default_value = "results/decode")]
     pub out: PathBuf,
-    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    pub engine: EngineKind,
+    #[command(flatten)]
+    pub engine: crate::engine::EngineChoice,
 }
 
 /// What `decode.json` records per run.
@@ -109,23 +109,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 }]);
             }
         }
-        let (kind, variant) = model_names(&run.model);
+        let (kind, variant) = run.model.names();
         let label = if variant == "full" {
             kind.to_string()
         } else {
             format!("{kind} {variant}")
         };
         let d = model.latent_dim();
-        let encode = |model: &mut dyn fastlewm_plan::PlanningModel, rows: &[usize]| {
+        let encode = |model: &mut dyn fastlewm_infer::PlanningModel, rows: &[usize]| -> anyhow::Result<Vec<f32>> {
             let mut z = Vec::with_capacity(rows.len() * d);
             for chunk in rows.chunks(64) {
-                z.extend(model.encode(&frames_of(&ds, chunk), chunk.len()));
+                z.extend(model.encode(&frames_of(&ds, chunk), chunk.len())?);
             }
-            z
+            Ok(z)
         };
         let fit_rows = sample_rows(&ds, &train_eps, a.frames, a.seed);
         let val_rows = sample_rows(&ds, &val_eps, (a.frames / 8).max(1), a.seed + 1);
-        let (zf, zv) = (encode(model.as_mut(), &fit_rows), encode(model.as_mut(), &val_rows));
+        let (zf, zv) = (encode(model.as_mut(), &fit_rows)?, encode(model.as_mut(), &val_rows)?);
         let (xf, xv) = (frames_of(&ds, &fit_rows), frames_of(&ds, &val_rows));
         println!(
             "{label}: training a decoder on {} frozen latents ({} steps, batch {})",
@@ -162,12 +162,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             r.train_mse, r.val_mse, r.val_mse_mean_image, r.seconds
         );
         let ro = rollout(model.as_mut(), &ds, &run.action_stats, &starts, &cfg).map_err(|e| anyhow::anyhow!(e))?;
-        let z0 = encode(model.as_mut(), &starts);
+        let z0 = encode(model.as_mut(), &starts)?;
         let recon_rows: Vec<usize> = starts
             .iter()
             .flat_map(|&st| std::iter::once(st).chain(a.horizons.iter().map(move |h| st + h)))
             .collect();
-        let recon = fit.decode(&encode(model.as_mut(), &recon_rows));
+        let recon = fit.decode(&encode(model.as_mut(), &recon_rows)?);
         let pred = fit.decode(&ro.latents);
         let start_img = fit.decode(&z0);
         let px = s * s * 3;

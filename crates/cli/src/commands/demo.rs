@@ -22,8 +22,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Inference path for planning.
-    #[arg(long, value_enum, default_value_t = crate::engine::EngineKind::Fused)]
-    pub engine: crate::engine::EngineKind,
+    #[command(flatten)]
+    pub engine: crate::engine::EngineChoice,
     /// A much smaller run (seconds), for tests: fewer episodes, steps and CEM samples.
     #[arg(long)]
     pub quick: bool,

@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 use fastlewm_data::Dataset;
 use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
 
-use crate::engine::{EngineKind, PrecisionArg, load_run_for, model_names};
+use crate::engine::{EngineChoice, LoadedRun, load_run_for};
 use crate::progress::bar;
 
 #[derive(clap::Args, Clone)]
@@ -35,12 +35,8 @@ pub struct Args {
     pub iterations: usize,
     #[arg(long, default_value_t = 30)]
     pub elites: usize,
-    /// Inference path: the fused CPU engine, or burn's forward.
-    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    pub engine: EngineKind,
-    /// Dynamics arithmetic: fp32, or bf16 on AMX (the fused engine only).
-    #[arg(long, value_enum, default_value_t = PrecisionArg::Fp32)]
-    pub precision: PrecisionArg,
+    #[command(flatten)]
+    pub engine: EngineChoice,
     /// Where to write the JSON report.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -54,7 +50,7 @@ impl Args {
         data: PathBuf,
         episodes: usize,
         (samples, iterations, elites): (usize, usize, usize),
-        engine: EngineKind,
+        engine: EngineChoice,
     ) -> Self {
         Args {
             run,
@@ -68,42 +64,43 @@ impl Args {
             iterations,
             elites,
             engine,
-            precision: PrecisionArg::Fp32,
             out: None,
         }
     }
 }
 
-/// Evaluates a run with the protocol; shared by `eval` and `demo`.
+/// Evaluates a run with the protocol; shared by `eval`, `demo` and `suite`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;
-    let loaded = load_run_for(&a.run, a.engine.at(a.precision)?, &ds)?;
-    let (run, mut model) = (loaded.run, loaded.model);
-    let planner = Planner {
-        cem: CemConfig {
-            samples: a.samples,
-            iterations: a.iterations,
-            elites: a.elites,
-            ..Default::default()
-        },
-        beta: a.beta,
-        frameskip: run.model.frameskip,
-        stats: run.action_stats.clone(),
+    let mut loaded = load_run_for(&a.run, a.engine, &ds)?;
+    evaluate_loaded(&mut loaded, &ds, a, a.seed)
+}
+
+/// The protocol with start-row seed `seed` on a run already loaded (so `--seeds` builds the
+/// engine once).
+fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) -> anyhow::Result<EvalReport> {
+    let run = &loaded.run;
+    let cem = CemConfig {
+        samples: a.samples,
+        iterations: a.iterations,
+        elites: a.elites,
+        ..Default::default()
     };
+    let planner = Planner::cem(cem, a.beta, run.model.frameskip, run.action_stats.clone());
     let cfg = EvalConfig {
         episodes: a.episodes,
-        seed: a.seed,
+        seed,
         budget: a.budget,
         plan_seed: 0,
     };
-    let names = model_names(&run.model);
+    let names = run.model.names();
     let pb = bar(a.episodes as u64, "episodes");
     pb.set_message(format!("{} {}", names.0, names.1));
     let mut progress = |done: usize, successes: usize, plan_s: f64| {
         pb.set_position(done as u64);
         pb.set_message(format!("{} successes {successes}/{done}, {plan_s:.2} s/plan", names.0));
     };
-    let report = evaluate(model.as_mut(), names, &planner, &ds, &cfg, &mut progress, |_, _, _| {})?;
+    let report = evaluate(loaded.model.as_mut(), &planner, ds, &cfg, &mut progress, |_, _, _| {})?;
     pb.finish_and_clear();
     Ok(report)
 }
@@ -130,9 +127,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    let ds = Dataset::open(&a.data)?;
+    let mut loaded = load_run_for(&a.run, a.engine, &ds)?;
     let mut reports = Vec::new();
     for &seed in &a.seeds {
-        reports.push(evaluate_run(&Args { seed, ..a.clone() })?);
+        reports.push(evaluate_loaded(&mut loaded, &ds, &a, seed)?);
     }
     print!("{}", markdown_table(&reports));
     let rates: Vec<f64> = reports.iter().map(|r| 100.0 * r.success_rate).collect();

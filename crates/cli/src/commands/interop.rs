@@ -111,21 +111,6 @@ pub struct ExportH5Args {
     force: bool,
 }
 
-/// The env an SWM file name suggests (`pusht_expert_train.h5` -> pusht).
-#[cfg_attr(not(feature = "hdf5"), allow(dead_code))]
-fn env_from_name(file: &std::path::Path) -> Option<&'static str> {
-    let name = file.file_name()?.to_string_lossy().to_lowercase();
-    [
-        ("two-room", &["tworoom", "two_room", "two-room"][..]),
-        ("pusht", &["pusht"]),
-        ("reacher", &["reacher", "dmc"]),
-        ("cube", &["cube", "ogb"]),
-    ]
-    .into_iter()
-    .find(|(_, keys)| keys.iter().any(|k| name.contains(k)))
-    .map(|(env, _)| env)
-}
-
 #[cfg(feature = "hdf5")]
 pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
     use fastlewm_interop::h5::{H5Source, ImportOptions};
@@ -134,7 +119,7 @@ pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
         .env
         .clone()
         .or_else(|| src.env.clone())
-        .or_else(|| env_from_name(&a.file).map(str::to_string))
+        .or_else(|| fastlewm_env::env_from_file_name(&a.file).map(str::to_string))
         .ok_or_else(|| {
             anyhow::anyhow!(
                 "{}: cannot tell the env from the file; pass --env (two-room, pusht, reacher, cube)",
@@ -214,19 +199,4 @@ pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
 #[cfg(not(feature = "hdf5"))]
 pub fn export_h5_cmd(a: ExportH5Args) -> anyhow::Result<()> {
     no_hdf5(&a.out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn env_is_guessed_from_swm_file_names() {
-        let guess = |n: &str| env_from_name(std::path::Path::new(n));
-        assert_eq!(guess("/data/pusht_expert_train.h5"), Some("pusht"));
-        assert_eq!(guess("tworoom.h5"), Some("two-room"));
-        assert_eq!(guess("dmc_reacher_random.h5"), Some("reacher"));
-        assert_eq!(guess("ogbench_cube_single.h5"), Some("cube"));
-        assert_eq!(guess("mystery.h5"), None);
-    }
 }

@@ -1,5 +1,3 @@
-pub mod bench;
-pub mod bench_train;
 pub mod collect;
 pub mod dataset;
 pub mod decode;
@@ -10,5 +8,4 @@ pub mod model_info;
 pub mod openloop;
 pub mod probe;
 pub mod suite;
-pub mod torch_ref;
 pub mod train;

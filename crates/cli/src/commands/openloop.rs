@@ -4,7 +4,7 @@ use fastlewm_analysis::{OpenLoopConfig, open_loop, start_rows, to_csv, write_cha
 use fastlewm_data::{Dataset, split_episodes};
 
 use crate::commands::eval::write_json;
-use crate::engine::{EngineKind, load_run_for, model_names};
+use crate::engine::load_run_for;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -22,8 +22,8 @@ pub struct Args {
     pub starts: usize,
     #[arg(long, default_value = "results/openloop")]
     pub out: PathBuf,
-    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    pub engine: EngineKind,
+    #[command(flatten)]
+    pub engine: crate::engine::EngineChoice,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -42,7 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             val.truncate(a.episodes);
             starts = start_rows(&ds, &val, &cfg);
         }
-        let (kind, variant) = model_names(&run.model);
+        let (kind, variant) = run.model.names();
         let label = if variant == "full" {
             kind.to_string()
         } else {

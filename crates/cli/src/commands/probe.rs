@@ -8,7 +8,7 @@ use fastlewm_analysis::probe::{Matrix, MlpConfig, MlpProbe, ProbeScore, Ridge, c
 use fastlewm_data::{Dataset, split_episodes};
 
 use crate::commands::eval::write_json;
-use crate::engine::{EngineKind, load_run_for};
+use crate::engine::load_run_for;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -23,57 +23,34 @@ pub struct Args {
     seed: u64,
     #[arg(long)]
     out: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    engine: EngineKind,
+    #[command(flatten)]
+    engine: crate::engine::EngineChoice,
 }
 
-/// A property to probe: which state values, and whether they form an angle (probed as
-/// sin/cos).
+/// A property to probe: its name, its flat state indices, and whether it is an angle (probed
+/// as sin/cos). Which properties an env has is its registry entry's `probes`.
 struct Property {
     name: &'static str,
-    columns: &'static [usize],
+    columns: Vec<usize>,
     angle: bool,
 }
 
-/// The properties of each env's flat state (Env::state layout).
-fn properties(env: &str) -> Option<Vec<Property>> {
-    match env {
-        "pusht" => Some(vec![
-            Property {
-                name: "agent location",
-                columns: &[0, 1],
-                angle: false,
-            },
-            Property {
-                name: "block location",
-                columns: &[2, 3],
-                angle: false,
-            },
-            Property {
-                name: "block angle",
-                columns: &[4],
-                angle: true,
-            },
-        ]),
-        "two-room" => Some(vec![Property {
-            name: "agent location",
-            columns: &[0, 1],
-            angle: false,
-        }]),
-        "reacher" => Some(vec![
-            Property {
-                name: "shoulder angle",
-                columns: &[0],
-                angle: true,
-            },
-            Property {
-                name: "wrist angle",
-                columns: &[1],
-                angle: true,
-            },
-        ]),
-        _ => None,
-    }
+/// The properties of `env`'s state, resolved from its registry entry's column names.
+fn properties(env: &str) -> anyhow::Result<Vec<Property>> {
+    let spec = fastlewm_env::env_spec(env)?;
+    spec.probes
+        .iter()
+        .map(|p| {
+            let columns = spec
+                .probe_indices(p)
+                .ok_or_else(|| anyhow::anyhow!("{env}: probe {} names a state column it lacks", p.name))?;
+            Ok(Property {
+                name: p.name,
+                columns,
+                angle: p.angle,
+            })
+        })
+        .collect()
 }
 
 fn target(ds: &Dataset, rows: &[usize], p: &Property) -> Matrix {
@@ -104,13 +81,13 @@ fn rows_of(ds: &Dataset, episodes: &[usize], max: usize, seed: u64) -> Vec<usize
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let ds = Dataset::open(&a.data)?;
-    let props = properties(&ds.meta.env).ok_or_else(|| {
-        anyhow::anyhow!(
-            "{}: no probe properties are defined for env {}",
-            a.data.display(),
-            ds.meta.env
-        )
-    })?;
+    let props = properties(&ds.meta.env).map_err(|e| anyhow::anyhow!("{}: {e}", a.data.display()))?;
+    anyhow::ensure!(
+        !props.is_empty(),
+        "{}: no probe properties are defined for env {}",
+        a.data.display(),
+        ds.meta.env
+    );
     let loaded = load_run_for(&a.run, a.engine, &ds)?;
     let (run, mut model) = (loaded.run, loaded.model);
     let (train_eps, test_eps) = split_episodes(ds.episodes(), run.train.val_fraction, run.train.seed);
@@ -131,15 +108,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.data.display()
     );
     let d = model.latent_dim();
-    let mut latents = |rows: &[usize]| {
+    let mut latents = |rows: &[usize]| -> anyhow::Result<Matrix> {
         let mut out = Vec::with_capacity(rows.len() * d);
         for chunk in rows.chunks(64) {
             let frames: Vec<u8> = chunk.iter().flat_map(|&r| ds.frame(r).iter().copied()).collect();
-            out.extend(model.encode(&frames, chunk.len()).into_iter().map(|v| v as f64));
+            out.extend(model.encode(&frames, chunk.len())?.into_iter().map(|v| v as f64));
         }
-        Matrix::new(rows.len(), d, out)
+        Ok(Matrix::new(rows.len(), d, out))
     };
-    let (xf, xs, xt) = (latents(&fit_rows), latents(&stop_rows), latents(&test_rows));
+    let (xf, xs, xt) = (latents(&fit_rows)?, latents(&stop_rows)?, latents(&test_rows)?);
     let (mx, sx) = column_stats(&xf);
     let (xf, xs, xt) = (
         standardise(&xf, &mx, &sx),

@@ -50,7 +50,7 @@ pub struct Args {
     pub resume: bool,
 }
 
-/// The short fresh runs of `demo` and `suite`: SPEC's optimizer settings at learning rate `lr`,
+/// The short fresh runs of `demo` and `suite`: the paper's optimizer settings (docs/model.md §2.6) at learning rate `lr`,
 /// a bar, one validation and one checkpoint at the end.
 pub fn short_run(
     out: &std::path::Path,
@@ -117,11 +117,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let model = model_config(&a.model, &a.variant, &a.preset, ds.action_dim())?;
     let total = match a.steps {
         Some(s) => s,
-        None => {
-            let (train_eps, _) = fastlewm_data::split_episodes(ds.episodes(), a.val_fraction, a.seed);
-            let idx = fastlewm_data::ClipIndex::new(&ds, &train_eps, model.clip_frames(), model.block_steps());
-            a.epochs * (idx.len() / a.batch_size).max(1) as u64
-        }
+        None => fastlewm_train::epoch_steps(&ds, &model, a.val_fraction, a.seed, a.batch_size, a.epochs),
     };
     anyhow::ensure!(total > 0, "{}: nothing to train on (0 steps)", a.data.display());
     let mut train_cfg = TrainConfig::paper_defaults(a.batch_size, total, a.seed);

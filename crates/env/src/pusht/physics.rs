@@ -1,4 +1,4 @@
-//! The Push-T scene and its contact solver (SPEC §4), written to behave as pymunk does with
+//! The Push-T scene and its contact solver (docs/model.md §4), written to behave as pymunk does with
 //! stable-worldmodel's settings.
 //!
 //! Why our own solver rather than `rapier2d`: with `space.damping = 0` pymunk *zeroes* every

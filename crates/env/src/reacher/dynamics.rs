@@ -1,4 +1,4 @@
-//! Closed-form dynamics of dm_control's `reacher.xml` (SPEC §4).
+//! Closed-form dynamics of dm_control's `reacher.xml` (docs/model.md §4).
 //!
 //! # Derivation
 //! Geoms (density rho = 1000, radius r = 0.01): the arm body holds a capsule from the

@@ -15,7 +15,6 @@ use fastlewm_train::RunDir;
 
 use crate::commands::eval::{self, write_json};
 use crate::commands::train::{model_config, short_run};
-use crate::engine::EngineKind;
 use crate::progress::bar;
 use stage::{Ledger, Stage};
 
@@ -51,8 +50,8 @@ pub struct Args {
     /// Training / collection seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, value_enum, default_value_t = EngineKind::Fused)]
-    pub engine: EngineKind,
+    #[command(flatten)]
+    pub engine: crate::engine::EngineChoice,
     /// A much smaller run (a minute), for tests: few episodes, steps and CEM samples.
     #[arg(long)]
     pub quick: bool,
@@ -97,12 +96,11 @@ impl Recipe {
         }
     }
 
-    fn episodes(&self, a: &Args, env: &str) -> usize {
-        a.episodes.unwrap_or(match (a.quick, env) {
-            (true, "two-room") => 40,
-            (true, _) => 24,
-            (false, "two-room") => 1000,
-            (false, _) => 300,
+    fn episodes(&self, a: &Args, env: &fastlewm_env::EnvSpec) -> usize {
+        a.episodes.unwrap_or(if a.quick {
+            env.episodes.quick
+        } else {
+            env.episodes.suite
         })
     }
 }
@@ -150,12 +148,16 @@ impl Layout {
 
 type Work<'a> = Box<dyn FnOnce() -> anyhow::Result<()> + 'a>;
 
-fn collect_stage<'a>(a: &'a Args, r: &'a Recipe, l: &Layout, env: &'a str) -> (Stage, Work<'a>) {
+fn collect_stage<'a>(
+    a: &'a Args,
+    r: &'a Recipe,
+    l: &Layout,
+    spec: &'static fastlewm_env::EnvSpec,
+) -> (Stage, Work<'a>) {
+    let env = spec.name;
     let out = l.data(env);
-    let episodes = r.episodes(a, env);
-    let policy = fastlewm_env::policy_names(env)
-        .map(|p| p[0].to_string())
-        .unwrap_or_default();
+    let episodes = r.episodes(a, spec);
+    let policy = spec.policies[0].name.to_string();
     let st = Stage {
         name: format!("collect {env}"),
         root: out.clone(),
@@ -310,8 +312,8 @@ fn plan<'a>(a: &'a Args, r: &'a Recipe, l: &Layout) -> anyhow::Result<Vec<(Stage
     };
     let mut stages = Vec::new();
     for env in &a.envs {
-        fastlewm_env::policy_names(env).map_err(|e| anyhow::anyhow!("--envs: {e}"))?;
-        stages.push(collect_stage(a, r, l, env));
+        let spec = fastlewm_env::env_spec(env).map_err(|e| anyhow::anyhow!("--envs: {e}"))?;
+        stages.push(collect_stage(a, r, l, spec));
         let models: Vec<_> = MAIN_MODELS
             .iter()
             .chain(if ablations { &ABLATION_MODELS[..] } else { &[] })

@@ -1,4 +1,4 @@
-//! The paper's numbers (SPEC §7), for the report to put beside ours.
+//! The paper's numbers (docs/model.md §7), for the report to put beside ours.
 
 /// Success rates (%) in the paper's column order.
 pub const ENVS: [&str; 4] = ["two-room", "reacher", "pusht", "cube"];

@@ -1,5 +1,5 @@
 //! The suite's report: the paper's tables (main success, ablation, efficiency, open-loop) with
-//! our numbers beside SPEC §7's, the set-up (preset, data sizes, seeds, machine), how long
+//! our numbers beside docs/model.md §7's, the set-up (preset, data sizes, seeds, machine), how long
 //! each stage took, and where our relations differ from the paper's. Read back from the
 //! stages' files, so a resumed suite reports everything it holds.
 
@@ -218,7 +218,7 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
             );
         }
     }
-    md += "\nCells: our success rate in % (mean ± sd over seeds when several), the paper's (SPEC §7) in brackets. \
+    md += "\nCells: our success rate in % (mean ± sd over seeds when several), the paper's (docs/model.md §7) in brackets. \
            Our datasets, preset and training budget are this machine's, so absolute numbers differ; the relations are what should hold.\n\n";
 
     let main = vec![

@@ -1,7 +1,7 @@
 //! The fused encoder alone: one frame per call (what a plan encodes), median wall time over
 //! repeats at a preset, on randomised weights, with the FLOPs of the ViT + projector.
 //!
-//! `cargo run --release -p fastlewm-engine --example encode_time -- [preset] [repeats] [frames]`
+//! `cargo run --release -p fastlewm-bench --example encode_time -- [preset] [repeats] [frames]`
 
 use std::time::Instant;
 
@@ -33,21 +33,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let s = config.encoder.image_size;
     let frames: Vec<u8> = (0..n * s * s * 3).map(|i| (i * 31 % 251) as u8).collect();
     engine.encode(&frames, n)?;
-    let mut times: Vec<f64> = (0..repeats.max(1))
+    let times: Vec<f64> = (0..repeats.max(1))
         .map(|_| {
             let t0 = Instant::now();
             std::hint::black_box(engine.encode(&frames, n).expect("encode"));
             t0.elapsed().as_secs_f64()
         })
         .collect();
-    times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
+    let t = fastlewm_bench::stats::spread(times.iter().copied());
+    let median = t.median;
     let flop = encoder_flops(&config) * n as f64;
     println!(
         "{preset} encoder, {n} frame(s) per call: median {:.2} ms [{:.2}, {:.2}] over {repeats}, {:.2} GFLOP, {:.1} GFLOP/s",
         1e3 * median,
-        1e3 * times[0],
-        1e3 * times[times.len() - 1],
+        1e3 * t.min,
+        1e3 * t.max,
         flop / 1e9,
         flop / median / 1e9
     );

@@ -1,6 +1,6 @@
 //! Time one training step (forward + backward + AdamW) of a preset on the CPU.
 //!
-//! `cargo run --release -p fastlewm-model --example step_time -- <preset> <lewm|fast-lewm> <batch> [steps]`
+//! `cargo run --release -p fastlewm-bench --example step_time -- <preset> <lewm|fast-lewm> <batch> [steps]`
 //! (steps = 0: print the parameter counts only)
 
 use std::time::Instant;
@@ -50,7 +50,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             times.push(elapsed);
         }
     }
-    times.sort_by(f64::total_cmp);
-    println!("median step (excluding the first): {:.3} s", times[times.len() / 2]);
+    println!(
+        "median step (excluding the first): {:.3} s",
+        fastlewm_bench::stats::median(times)
+    );
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! Time SIGReg forward + backward for a training batch's latents.
 //!
-//! `cargo run --release -p fastlewm-model --example sigreg_time -- [T] [B] [K]`
+//! `cargo run --release -p fastlewm-bench --example sigreg_time -- [T] [B] [K]`
 
 use std::time::Instant;
 

@@ -1,6 +1,6 @@
 //! The PyTorch side of `bench plan --compare-torch` and `bench train --compare-torch`: a venv
 //! with torch under the project's ignored `.cache/`, and a long-lived script process
-//! (`bench/torch/cem_bench.py --serve`, `bench/torch/train_bench.py`) that works on request. One
+//! (`crates/bench/torch/cem_bench.py --serve`, `crates/bench/torch/train_bench.py`) that works on request. One
 //! process for the whole benchmark, so torch runs interleave with ours and torch.compile
 //! compiles once.
 
@@ -22,11 +22,11 @@ pub fn project_root() -> PathBuf {
 }
 
 pub fn script_path() -> PathBuf {
-    project_root().join("bench/torch/cem_bench.py")
+    project_root().join("crates/bench/torch/cem_bench.py")
 }
 
 pub fn train_script_path() -> PathBuf {
-    project_root().join("bench/torch/train_bench.py")
+    project_root().join("crates/bench/torch/train_bench.py")
 }
 
 pub fn venv_dir() -> PathBuf {

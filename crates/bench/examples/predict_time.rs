@@ -3,7 +3,7 @@
 //! process. On a machine shared with other work the second is the steadier figure (the CPU time
 //! only counts while our threads run); times the thread count it estimates the idle throughput.
 //!
-//! `cargo run --release -p fastlewm-engine --example predict_time -- [preset] [iterations] [kinds] [f32,bf16] [all|terminal]`
+//! `cargo run --release -p fastlewm-bench --example predict_time -- [preset] [iterations] [kinds] [f32,bf16] [all|terminal]`
 //!
 //! `terminal` times what the planner's cost asks for (the last latent only; Fast-LeWM then runs
 //! its predictor on the last prefix alone), `all` (default) every latent.

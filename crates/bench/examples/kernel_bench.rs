@@ -4,12 +4,13 @@
 //! host the two part when a neighbour takes the core), weights cycled through copies so they
 //! come from L3 as in a plan.
 //!
-//! `cargo run --release -p fastlewm-engine --example kernel_bench -- [repeats]`
+//! `cargo run --release -p fastlewm-bench --example kernel_bench -- [repeats]`
 
 use std::time::Instant;
 
+use fastlewm_bench::stats::median;
 use fastlewm_engine::bf16::PackedBf16;
-use fastlewm_engine::kernel::matmul_bias;
+use fastlewm_engine::kernel::{Lhs, Out, Then, matmul_bias};
 use fastlewm_engine::packed::PackedMatrix;
 
 fn gemm_crate(x: &[f32], rows: usize, k: usize, w: &[f32], n: usize, b: &[f32], y: &mut [f32]) {
@@ -50,12 +51,6 @@ fn best(v: &[f64]) -> f64 {
     v.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
-fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() {
     let repeats: usize = std::env::args().nth(1).map_or(200, |s| s.parse().unwrap());
     // (rows, k, n): 64-row predictor fc1 / fc2, modulation fc1 / fc2, prefix qkv and out
@@ -86,11 +81,17 @@ fn main() {
         let (mut ours, mut theirs, mut amx_t) = (Vec::new(), Vec::new(), vec![f64::INFINITY]);
         for i in 0..repeats {
             let t = Instant::now();
-            matmul_bias(&x, rows, k, &copies[i % COPIES], &b, &mut y, n);
+            matmul_bias(
+                Lhs::new(&x, rows, k),
+                &copies[i % COPIES],
+                &b,
+                Out::new(&mut y, n),
+                Then::NONE,
+            );
             ours.push(t.elapsed().as_secs_f64());
             if amx {
                 let t = Instant::now();
-                fastlewm_engine::bf16::matmul_bias(&x, rows, k, &bf[i % COPIES], &b, &mut y, n);
+                fastlewm_engine::bf16::matmul_bias(Lhs::new(&x, rows, k), &bf[i % COPIES], &b, Out::new(&mut y, n));
                 amx_t.push(t.elapsed().as_secs_f64());
             }
             let t = Instant::now();
@@ -104,7 +105,7 @@ fn main() {
             "{rows:>4} x {k:>4} x {n:>4}: packed kernel {:6.1} GFLOP/s (median {:5.1}), gemm crate {:6.1} GFLOP/s \
              ({:.2}x), bf16 AMX {:6.1} GFLOP/s",
             flop / o / 1e9,
-            flop / median(&ours) / 1e9,
+            flop / median(ours.iter().copied()) / 1e9,
             flop / g / 1e9,
             g / o,
             flop / a / 1e9

@@ -1,4 +1,4 @@
-"""A small stable-worldmodel-style HDF5 dataset written by h5py + hdf5plugin (SPEC §3.1), the
+"""A small stable-worldmodel-style HDF5 dataset written by h5py + hdf5plugin (docs/model.md §3.1), the
 fixture `fastlewm dataset import-h5` is tested on. Values follow formulas the Rust test
 recomputes:
 

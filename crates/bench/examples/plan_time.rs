@@ -3,11 +3,12 @@
 //! not make the work trivial): median dynamics and total time per plan over the repeats, the
 //! FLOPs per CEM iteration from the shapes, achieved GFLOP/s, and the LeWM / Fast-LeWM ratio.
 //!
-//! `cargo run --release -p fastlewm-engine --example plan_time -- [preset] [repeats]`
+//! `cargo run --release -p fastlewm-bench --example plan_time -- [preset] [repeats]`
 
 use burn::prelude::*;
+use fastlewm_bench::time_plan;
 use fastlewm_data::ActionStats;
-use fastlewm_engine::{Engine, plan_dynamics_flops, randomise, time_plan};
+use fastlewm_engine::{Engine, plan_dynamics_flops, randomise};
 use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_plan::{CemConfig, Planner};
 
@@ -31,15 +32,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         device.seed(0);
         let model = randomise(WorldModel::new(&config, &device)?, 0.05);
         let mut engine = Engine::from_model(&model)?;
-        let planner = Planner {
+        let planner = Planner::cem(
             cem,
-            beta: 0.0,
-            frameskip: config.frameskip,
-            stats: ActionStats {
+            0.0,
+            config.frameskip,
+            ActionStats {
                 mean: vec![0.0; a],
                 std: vec![1.0; a],
             },
-        };
+        );
         let s = config.encoder.image_size;
         let mut env = fastlewm_env::make_env("two-room")?;
         env.reset(1);
@@ -49,10 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = time_plan(&mut engine, &planner, &frame, &goal, repeats)?;
         let flops = plan_dynamics_flops(&config, cem.samples, cem.horizon);
         let gflops = flops.executed * cem.iterations as f64 / t.dynamics_s / 1e9;
-        let name = match kind {
-            ModelKind::Lewm => "lewm",
-            ModelKind::FastLewm => "fast-lewm",
-        };
+        let name = kind.name();
         println!(
             "{name:<9} fused: dynamics {:.3} s [{:.3}, {:.3}], CEM total {:.3} s per plan; {:.2} GFLOP per \
              iteration executed ({:.2} in the burn forward), {gflops:.1} GFLOP/s",

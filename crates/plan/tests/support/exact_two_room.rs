@@ -1,12 +1,13 @@
 //! An exact analytic Two-Room "world model": its latent is the agent position read off the
 //! frame (the red-weighted centroid), its dynamics the env's own step rule. A ground truth for
 //! testing planners and analyses: with it, planning failures and open-loop errors can only come
-//! from the code under test, not from a learned model.
+//! from the code under test, not from a learned model. A test oracle, not part of any crate's
+//! API: the plan and analysis tests include this file.
 
 use fastlewm_data::ActionStats;
 use fastlewm_env::two_room::{TwoRoom, WORLD};
 
-use crate::PlanningModel;
+use fastlewm_infer::{InferError, PlanningModel};
 
 pub struct ExactTwoRoom {
     pub stats: ActionStats,
@@ -22,6 +23,9 @@ impl ExactTwoRoom {
 }
 
 impl PlanningModel for ExactTwoRoom {
+    fn names(&self) -> (&'static str, &'static str) {
+        ("exact", "full")
+    }
     fn latent_dim(&self) -> usize {
         2
     }
@@ -35,7 +39,7 @@ impl PlanningModel for ExactTwoRoom {
         blocks
     }
     /// Red-weighted centroid of the frame, in world px.
-    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32> {
+    fn encode(&mut self, frames: &[u8], n: usize) -> Result<Vec<f32>, InferError> {
         let s = self.size;
         let scale = WORLD / s as f32;
         let mut out = Vec::new();
@@ -53,9 +57,9 @@ impl PlanningModel for ExactTwoRoom {
             }
             out.extend([wx / w, wy / w]);
         }
-        out
+        Ok(out)
     }
-    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32> {
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, InferError> {
         let mut out = Vec::with_capacity(batch * nblocks * 2);
         for b in 0..batch {
             let mut p = if z.len() == 2 {
@@ -72,6 +76,6 @@ impl PlanningModel for ExactTwoRoom {
                 out.extend([p[0] + self.bias, p[1] + self.bias]);
             }
         }
-        out
+        Ok(out)
     }
 }

@@ -1,12 +1,18 @@
-//! The planner's view of a world model (DESIGN §3): encode frames, predict latents.
+//! The planner's view of a world model: encode frames, predict latents.
 
-/// What CEM and the analyses need from a world model; LeWM, Fast-LeWM, their ablations and
-/// any inference engine (burn, fused CPU) all look the same through it.
+use crate::InferError;
+
+/// What CEM, the analyses and the benchmarks need from a world model; LeWM, Fast-LeWM, their
+/// ablations and any inference engine (burn, fused CPU) all look the same through it.
 ///
 /// Actions are given as primitive action blocks `[B, blocks, frameskip * A]` in z-scored
 /// space, the planner's layout. A model whose own blocks are longer (Long-Action LeWM: one
 /// block of 25 primitive actions) regroups them; the primitive order is the same.
+///
+/// Inputs whose lengths do not fit the stated shapes are an [`InferError`], never a panic.
 pub trait PlanningModel {
+    /// (model, variant) names as reports print them, e.g. `("fast-lewm", "full")`.
+    fn names(&self) -> (&'static str, &'static str);
     /// Latent dimension D.
     fn latent_dim(&self) -> usize;
     /// Length of one planner block (frameskip * A).
@@ -21,11 +27,11 @@ pub trait PlanningModel {
         1
     }
     /// Latents of `n` uint8 frames `[n, S, S, 3]`, returned as `[n, D]`.
-    fn encode(&mut self, frames: &[u8], n: usize) -> Vec<f32>;
+    fn encode(&mut self, frames: &[u8], n: usize) -> Result<Vec<f32>, InferError>;
     /// Every predicted latent of `batch` candidates: `z` is `[1, D]` (broadcast to all
     /// candidates) or `[batch, D]`; `blocks` is `[batch, nblocks, block_dim]`. Returns
     /// `[batch, nblocks / blocks_per_output, D]`.
-    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Vec<f32>;
+    fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, InferError>;
     /// Only the latents at output indices `outputs` (ascending, each below
     /// `nblocks / blocks_per_output`), as `[batch, outputs.len(), D]`: the planner's costs read
     /// the terminal latent (and with self-consistency one more). Fast-LeWM's outputs are
@@ -38,22 +44,58 @@ pub trait PlanningModel {
         batch: usize,
         nblocks: usize,
         outputs: &[usize],
-    ) -> Vec<f32> {
+    ) -> Result<Vec<f32>, InferError> {
         let d = self.latent_dim();
         let p = nblocks / self.blocks_per_output();
-        let all = self.predict(z, blocks, batch, nblocks);
+        let all = self.predict(z, blocks, batch, nblocks)?;
         pick_outputs(&all, batch, p, d, outputs)
     }
 }
 
 /// Rows `outputs` of every candidate's `[p, d]` latents in `all` (`[batch, p, d]`).
-pub fn pick_outputs(all: &[f32], batch: usize, p: usize, d: usize, outputs: &[usize]) -> Vec<f32> {
+pub fn pick_outputs(all: &[f32], batch: usize, p: usize, d: usize, outputs: &[usize]) -> Result<Vec<f32>, InferError> {
+    if all.len() != batch * p * d {
+        return Err(InferError::shape(format!(
+            "{} predicted values for {batch} candidates x {p} outputs x {d}",
+            all.len()
+        )));
+    }
+    if let Some(&o) = outputs.iter().find(|&&o| o >= p) {
+        return Err(InferError::shape(format!("output {o} asked of {p} predicted latents")));
+    }
     let mut out = Vec::with_capacity(batch * outputs.len() * d);
     for b in 0..batch {
         for &o in outputs {
-            assert!(o < p, "output {o} of {p}");
             out.extend_from_slice(&all[(b * p + o) * d..(b * p + o + 1) * d]);
         }
     }
-    out
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn picks_rows_per_candidate() {
+        // 2 candidates x 3 outputs x 2 dims, values = their flat index.
+        let all: Vec<f32> = (0..12).map(|i| i as f32).collect();
+        assert_eq!(pick_outputs(&all, 2, 3, 2, &[2]).unwrap(), vec![4.0, 5.0, 10.0, 11.0]);
+        assert_eq!(
+            pick_outputs(&all, 2, 3, 2, &[0, 1]).unwrap(),
+            vec![0.0, 1.0, 2.0, 3.0, 6.0, 7.0, 8.0, 9.0]
+        );
+    }
+
+    #[test]
+    fn bad_shapes_are_errors() {
+        let all = vec![0.0; 12];
+        assert!(
+            pick_outputs(&all, 2, 3, 2, &[3])
+                .unwrap_err()
+                .to_string()
+                .contains("output 3")
+        );
+        assert!(pick_outputs(&all[..11], 2, 3, 2, &[0]).is_err());
+    }
 }

@@ -1,7 +1,10 @@
 //! Timing of whole CEM plans through any [`PlanningModel`] (this engine or burn's), for the
 //! benchmark commands: one warm-up plan, then the median over repeats.
 
-use fastlewm_plan::{PlanError, Planner, PlanningModel};
+use fastlewm_infer::PlanningModel;
+use fastlewm_plan::{PlanError, Planner};
+
+use crate::stats::median;
 
 /// Median seconds per plan, split as in the paper's efficiency table.
 #[derive(Clone, Copy, Debug)]
@@ -11,11 +14,6 @@ pub struct PlanTimes {
     pub dynamics_min_s: f64,
     pub dynamics_max_s: f64,
     pub repeats: usize,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Plans `repeats` times (after one warm-up) from `frame` toward the latent `goal`, seeds

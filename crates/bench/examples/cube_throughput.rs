@@ -2,7 +2,7 @@
 //! oracle's pick-and-place rate, and the do-nothing share on the protocol pairs of a
 //! dataset collected through `fastlewm-data`.
 //!
-//! `cargo run --release -p fastlewm-env --example cube_throughput [steps] [episodes]`
+//! `cargo run --release -p fastlewm-bench --example cube_throughput [steps] [episodes]`
 
 use std::time::Instant;
 
@@ -10,10 +10,7 @@ use fastlewm_data::{CollectConfig, Dataset, collect, noop_share};
 use fastlewm_env::cube::{Cube, CubeOracle};
 use fastlewm_env::{Env, Policy, RgbImage, make_env};
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use fastlewm_bench::stats::median;
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -42,7 +39,7 @@ fn main() {
                 }
                 steps as f64 / t.elapsed().as_secs_f64()
             })
-            .collect(),
+            .collect::<Vec<f64>>(),
     );
     println!(
         "physics only: {physics:.0} env steps/s ({:.0} physics steps/s)",
@@ -62,7 +59,7 @@ fn main() {
                     std::hint::black_box(&img);
                     steps as f64 / t.elapsed().as_secs_f64()
                 })
-                .collect(),
+                .collect::<Vec<f64>>(),
         );
         println!("step + render {size:>3} px: {rate:.0} /s");
     }
@@ -90,7 +87,7 @@ fn main() {
         "oracle: {first}/{episodes} episodes completed a pick-and-place ({:.1}%), {:.2} placements per 200-step episode, median {} steps to the first",
         100.0 * first as f64 / episodes as f64,
         placements as f64 / episodes as f64,
-        median(steps_to_first.iter().map(|&s| s as f64).collect()),
+        median(steps_to_first.iter().map(|&s| s as f64)),
     );
 
     // Do-nothing share on the protocol pairs of a collected dataset.

@@ -4,7 +4,7 @@
 //! then whole CEM plans from the same seed (first planned action, and both plans scored by the
 //! fp32 model).
 //!
-//! `cargo run --release -p fastlewm-engine --example bf16_costs -- [preset] [plans]`
+//! `cargo run --release -p fastlewm-bench --example bf16_costs -- [preset] [plans]`
 
 use burn::prelude::*;
 use fastlewm_data::ActionStats;
@@ -78,15 +78,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             o16[0],
             o16.iter().position(|i| *i == o32[0]).unwrap_or(n) + 1
         );
-        let planner = Planner {
-            cem: CemConfig::default(),
-            beta: 0.0,
-            frameskip: config.frameskip,
-            stats: ActionStats {
+        let planner = Planner::cem(
+            CemConfig::default(),
+            0.0,
+            config.frameskip,
+            ActionStats {
                 mean: vec![0.0; a],
                 std: vec![1.0; a],
             },
-        };
+        );
         for seed in 1..=plans {
             let (p32, _) = planner.plan(&mut fp32, &frame, &goal, seed)?;
             let (p16, _) = planner.plan(&mut bf16, &frame, &goal, seed)?;

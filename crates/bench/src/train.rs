@@ -1,7 +1,7 @@
 //! `fastlewm bench train`: training throughput (clips per second) of the trainer's own step
 //! (`fastlewm_train::train_step`: loss, backward, global clipping, AdamW) for LeWM and
 //! Fast-LeWM at a preset, optionally side by side with the PyTorch reference
-//! (`bench/torch/train_bench.py`, eager and torch.compile) on the same real clip batch,
+//! (`crates/bench/torch/train_bench.py`, eager and torch.compile) on the same real clip batch,
 //! interleaved round by round.
 
 use std::collections::BTreeMap;
@@ -16,15 +16,17 @@ use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_train::{StepResult, TrainConfig, batch_tensors, cpu_device, optimizer, train_step};
 use serde::Deserialize;
 
-use crate::commands::bench::{PEAK_GFLOPS, Spread, announce_round, loadavg, spread};
-use crate::commands::torch_ref::{self, ScriptWorker, TORCH_ENGINES};
+use crate::machine::{announce_round, fp32_peak_gflops, loadavg};
+use crate::stats::{Spread, spread};
+use crate::torch_ref::{self, ScriptWorker, TORCH_ENGINES};
+use crate::write_json;
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Size preset (`small`: 64 px frames, the CPU training preset).
     #[arg(long, default_value = "small")]
     pub preset: String,
-    /// Clips per batch (SPEC trains with 128; 32 keeps a CPU step to seconds).
+    /// Clips per batch (the paper trains with 128, docs/model.md §2.6; 32 keeps a CPU step to seconds).
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
     /// Timed optimizer steps per (round, model, engine).
@@ -168,7 +170,7 @@ fn setup(
     })
 }
 
-/// `steps` optimizer steps of our trainer on the fixed batch, at SPEC's lr and clip.
+/// `steps` optimizer steps of our trainer on the fixed batch, at the paper's lr and clip (docs/model.md §2.6).
 fn burn_steps(m: &mut TrainModel, steps: usize, seed: u64, device: &Device) -> Result<Steps, String> {
     let train = TrainConfig::paper_defaults(m.frames.dims()[0], 1, 0);
     let mut out = Steps::default();
@@ -375,13 +377,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(path) = &a.json {
         let results: Vec<serde_json::Value> = outcomes.iter().map(|(o, f)| outcome_json(o, *f, batch)).collect();
         let value = serde_json::json!({
-            "peak_gflops": PEAK_GFLOPS, "preset": a.preset, "batch": batch, "steps": steps, "repeats": repeats,
+            "peak_gflops": fp32_peak_gflops(), "preset": a.preset, "batch": batch, "steps": steps, "repeats": repeats,
             "torch": torch.as_ref().map(|t| t.ready.torch.clone()),
             "loadavg_start": load_start, "loadavg_end": load_end,
             "parameters": models.iter().map(|m| (m.name, m.parameters.values().sum::<usize>())).collect::<BTreeMap<_, _>>(),
             "results": results,
         });
-        crate::commands::eval::write_json(path, &value)?;
+        write_json(path, &value)?;
     }
     Ok(())
 }
@@ -421,7 +423,7 @@ fn print_table(outcomes: &[(Outcome, f64)], batch: usize) {
                     (
                         format!("{:.1}", flop / 1e9),
                         format!("{r:.0}"),
-                        format!("{:.0}%", 100.0 * r / PEAK_GFLOPS),
+                        format!("{:.0}%", 100.0 * r / fp32_peak_gflops()),
                     )
                 } else {
                     ("-".into(), "-".into(), "-".into())
@@ -449,7 +451,7 @@ mod tests {
     use std::io::Write;
     use std::process::{Command, Stdio};
 
-    /// The reference's SIGReg is SPEC's statistic as ours computes it, on the same latents and
+    /// The reference's SIGReg is the statistic of docs/model.md §2.5 as ours computes it, on the same latents and
     /// projections (when a Python with torch is around; CI has none and skips).
     #[test]
     fn torch_sigreg_matches_ours() {
@@ -477,7 +479,7 @@ mod tests {
             z = torch.tensor(d['z']).view(d['t'], d['b'], d['d'])\n\
             a = torch.tensor(d['a']).view(d['d'], d['k'])\n\
             print(float(sigreg(z, a)))\n";
-        let dir = torch_ref::project_root().join("bench/torch");
+        let dir = torch_ref::project_root().join("crates/bench/torch");
         let mut child = Command::new(&python)
             .args(["-c", script])
             .arg(&dir)
