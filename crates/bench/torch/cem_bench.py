@@ -3,17 +3,26 @@
 One plan = encode the current frame, then `iterations` CEM iterations of `samples` candidates
 over H action blocks of 5*A values (candidate 0 = the current mean, the `elites` lowest costs
 set the next mean and unbiased std, cost = ||zhat_H - z_goal||^2), in fp32 under
-torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the
-`predict_terminal` calls, as in the Rust planner: the cost reads the terminal latent only, so
-Fast-LeWM's parallel predictor runs on the last prefix (the Rust engine does the same).
+torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the `plan_anchor`
+call (once per plan) and the `predict_terminal_shared` calls, as in the Rust planner: the cost
+reads the terminal latent only, so Fast-LeWM's parallel predictor runs on the last prefix, and
+every candidate starts at the plan's one anchor, so Fast-LeWM's state token and its keys/values
+are computed once per plan, and its first modulation head is folded with the anchor (the Rust
+engine takes the same savings; models.py says which). The engine `torch-eager-unshared`
+(standalone only) times the plain `predict_terminal` instead: the state token per candidate,
+no folding, the before of that change.
 
 `fastlewm bench plan --compare-torch` starts this script with THP_MEM_ALLOC_ENABLE=1 (PyTorch's
 CPU allocator then advises transparent huge pages for buffers of 2 MiB and more, as the Rust
 engine does for its weights); set it yourself for standalone runs.
 
-Two modes:
+Three modes:
   standalone  python cem_bench.py --config lewm.json --config fast.json --repeats 3
               times every (model, engine) pair, interleaved, and prints one JSON summary.
+  --check-shared  checks that the planner's shared-anchor path plans as the plain one does:
+              the costs of every CEM iteration's candidates by both (relative difference), the
+              elite sets they pick, and the mean two whole plans (same seed) end on; prints
+              one JSON line, exits 1 past the tolerance.
   --serve     the same models, driven by `fastlewm bench plan --compare-torch`: prints one JSON
               line when ready (parameter counts, FLOPs), then answers each request line
               {"model": ..., "engine": "torch-eager"|"torch-compile", "seed": n} with one JSON line,
@@ -32,6 +41,10 @@ from torch.utils.flop_counter import FlopCounterMode
 from models import WorldModel, randomise
 
 ENGINES = ("torch-eager", "torch-compile")
+# Standalone only: the plain predict_terminal, without the shared anchor's savings.
+UNSHARED = "torch-eager-unshared"
+# --check-shared: largest relative cost difference the shared path may make.
+SHARED_TOL = 1e-4
 
 
 def model_name(config):
@@ -50,78 +63,129 @@ class Bench:
         self.frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
         goal_frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
         self.block_dim = config["frameskip"] * config["action_dim"]
-        self.verbs = {"torch-eager": (self.model.encode, self.model.predict_terminal)}
+        m = self.model
+        self.verbs = {
+            "torch-eager": (m.encode, m.plan_anchor, m.predict_terminal_shared),
+            UNSHARED: (m.encode, lambda z: (z,), lambda anchor, cands: m.predict_terminal(anchor[0], cands)),
+        }
         self.compile_note = None
         with torch.inference_mode():
             self.goal = self.model.encode(goal_frame)
             self.check_terminal()
 
     def check_terminal(self):
-        """The timed verb's shortcuts (Fast-LeWM: the last prefix layer and the predictor on the
-        last token alone) must give the full prediction's last latent."""
+        """The timed verbs' shortcuts (Fast-LeWM: the last prefix layer and the predictor on the
+        last token alone; the shared anchor's state token, merged action linears and folded
+        head) must give the full prediction's last latent."""
         g = torch.Generator().manual_seed(1)
         cands = torch.randn(4, self.config["horizon"], self.block_dim, generator=g)
         full = self.model.predict(self.goal, cands)[:, -1:]
-        last = self.model.predict_terminal(self.goal, cands)
-        err, scale = (full - last).abs().max().item(), full.abs().max().item()
-        if err > 1e-4 * max(scale, 1.0):
-            raise RuntimeError(f"predict_terminal differs from predict by {err:.3g} (scale {scale:.3g})")
+        scale = max(full.abs().max().item(), 1.0)
+        for name, last in (
+            ("predict_terminal", self.model.predict_terminal(self.goal, cands)),
+            ("predict_terminal_shared", self.model.predict_terminal_shared(self.model.plan_anchor(self.goal), cands)),
+        ):
+            err = (full - last).abs().max().item()
+            if err > 1e-4 * scale:
+                raise RuntimeError(f"{name} differs from predict by {err:.3g} (scale {scale:.3g})")
 
     def compiled(self):
-        """torch.compile of both verbs (inductor, default mode). Freezing (weights folded as
-        constants, oneDNN weight prepacking) is what PyTorch recommends for CPU inference; it
+        """torch.compile of the three verbs (inductor, default mode). Freezing (weights folded
+        as constants, oneDNN weight prepacking) is what PyTorch recommends for CPU inference; it
         is tried first, and plain inductor is the fallback."""
         if "torch-compile" not in self.verbs:
             import torch._inductor.config as inductor
 
+            m = self.model
             inductor.freezing = True
             self.compile_note = "inductor, freezing"
-            enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict_terminal)
+            verbs = tuple(torch.compile(f) for f in (m.encode, m.plan_anchor, m.predict_terminal_shared))
             try:
-                self.plan(enc, pred, seed=0)  # compile now, outside any timing
+                self.plan(*verbs, seed=0)  # compile now, outside any timing
             except Exception as e:  # a failed freeze: retry without it
                 torch._dynamo.reset()
                 inductor.freezing = False
                 self.compile_note = f"inductor (freezing failed: {type(e).__name__})"
-                enc, pred = torch.compile(self.model.encode), torch.compile(self.model.predict_terminal)
-                self.plan(enc, pred, seed=0)
-            self.verbs["torch-compile"] = (enc, pred)
+                verbs = tuple(torch.compile(f) for f in (m.encode, m.plan_anchor, m.predict_terminal_shared))
+                self.plan(*verbs, seed=0)
+            self.verbs["torch-compile"] = verbs
         return self.verbs["torch-compile"]
 
     @torch.inference_mode()
-    def plan(self, encode, predict, seed):
+    def cem(self, encode, anchor, predict, seed, observe=None):
+        """One plan: (timings, the final mean [H, 5A]). `observe(z0, cands, costs)` (outside the
+        timings' interest: --check-shared only) sees every iteration's candidates and costs."""
         a = self.args
         h, bd = self.config["horizon"], self.block_dim
         g = torch.Generator().manual_seed(seed)
         t0 = time.perf_counter()
         z0 = encode(self.frame)
+        td = time.perf_counter()
+        shared = anchor(z0)  # once per plan: dynamics work, as in the Rust engine's first call
+        dynamics = time.perf_counter() - td
         mean, std = torch.zeros(h, bd), torch.ones(h, bd)
-        dynamics, iteration_s = 0.0, []
+        iteration_s = []
         for _ in range(a.iterations):
             ti = time.perf_counter()
             cands = mean + std * torch.randn(a.samples, h, bd, generator=g)
             cands[0] = mean
             td = time.perf_counter()
-            zhat = predict(z0, cands)
+            zhat = predict(shared, cands)
             dynamics += time.perf_counter() - td
             costs = (zhat[:, -1] - self.goal).pow(2).sum(-1)
             elites = cands[torch.topk(costs, a.elites, largest=False).indices]
             mean, std = elites.mean(0), elites.std(0)  # std is unbiased
             iteration_s.append(time.perf_counter() - ti)
-        return {"plan_s": time.perf_counter() - t0, "dynamics_s": dynamics, "iteration_s": iteration_s}
+            if observe is not None:
+                observe(z0, cands, costs)
+        return {"plan_s": time.perf_counter() - t0, "dynamics_s": dynamics, "iteration_s": iteration_s}, mean
+
+    def plan(self, encode, anchor, predict, seed):
+        return self.cem(encode, anchor, predict, seed)[0]
 
     def run(self, engine, seed):
-        encode, predict = self.compiled() if engine == "torch-compile" else self.verbs["torch-eager"]
-        return self.plan(encode, predict, seed)
+        if engine not in self.verbs and engine != "torch-compile":
+            raise ValueError(f"unknown engine {engine} (known: {', '.join(ENGINES + (UNSHARED,))})")
+        return self.plan(*(self.compiled() if engine == "torch-compile" else self.verbs[engine]), seed)
 
     @torch.inference_mode()
-    def flops_per_iteration(self):
+    def check_shared(self, seed):
+        """The shared-anchor path against the plain one (see the module docstring)."""
+        plain = self.model.predict_terminal
+        worst, same_elites, iterations = 0.0, 0, 0
+
+        def observe(z0, cands, costs):
+            nonlocal worst, same_elites, iterations
+            ref = (plain(z0, cands)[:, -1] - self.goal).pow(2).sum(-1)
+            worst = max(worst, ((costs - ref).abs() / ref.abs().clamp(min=1.0)).max().item())
+            k = self.args.elites
+            picked = set(torch.topk(costs, k, largest=False).indices.tolist())
+            same_elites += picked == set(torch.topk(ref, k, largest=False).indices.tolist())
+            iterations += 1
+
+        _, mean_shared = self.cem(*self.verbs["torch-eager"], seed, observe)
+        _, mean_plain = self.cem(*self.verbs[UNSHARED], seed)
+        return {
+            "model": model_name(self.config),
+            "cost_rel_diff_max": worst,
+            "iterations_with_same_elites": f"{same_elites}/{iterations}",
+            "final_mean_abs_diff_max": (mean_shared - mean_plain).abs().max().item(),
+            "ok": worst <= SHARED_TOL,
+        }
+
+    @torch.inference_mode()
+    def flops(self, shared=True):
         """Matmul/attention FLOPs of one terminal-latent prediction of all candidates (what a CEM
-        iteration runs), counted by PyTorch from the shapes of the ops it runs."""
+        iteration runs; the anchor's once-per-plan work not included), counted by PyTorch from
+        the shapes of the ops it runs. (Its attention count is 4 x queries x keys x width, the
+        causal mask's hidden half included, where ours counts the keys a query sees: at paper
+        size 0.05% of Fast-LeWM's total.)"""
         cands = torch.zeros(self.args.samples, self.config["horizon"], self.block_dim)
         z0 = torch.zeros(1, self.config["latent_dim"])
+        _, anchor, predict = self.verbs["torch-eager" if shared else UNSHARED]
+        a = anchor(z0)
         with FlopCounterMode(display=False) as counter:
-            self.model.predict_terminal(z0, cands)
+            predict(a, cands)
         return counter.get_total_flops()
 
     def describe(self):
@@ -129,7 +193,8 @@ class Bench:
             "model": model_name(self.config),
             "parameters": self.model.parameter_counts(),
             "total": sum(self.model.parameter_counts().values()),
-            "flop_per_iteration": self.flops_per_iteration(),
+            "flop_per_iteration": self.flops(),
+            "flop_per_iteration_unshared": self.flops(shared=False),
         }
 
 
@@ -208,14 +273,21 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--engines", default=",".join(ENGINES), help="standalone mode: engines to time")
+    p.add_argument(
+        "--engines", default=",".join(ENGINES), help=f"standalone mode: engines to time ({UNSHARED} too)"
+    )
     p.add_argument("--serve", action="store_true", help="answer plan requests on stdin (see above)")
+    p.add_argument("--check-shared", action="store_true", help="check the shared-anchor path (see above)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     benches = []
     for path in args.config:
         with open(path) as f:
             benches.append(Bench(json.load(f), args))
+    if args.check_shared:
+        checks = [b.check_shared(args.seed + 1) for b in benches]
+        print(json.dumps({"torch": torch.__version__, "checks": checks}))
+        sys.exit(0 if all(c["ok"] for c in checks) else 1)
     (serve if args.serve else standalone)(benches, args)
 
 

@@ -1,8 +1,16 @@
-"""PyTorch reference of the fastlewm world models, written from SPEC §2 (not from LeWM's code).
+"""PyTorch reference of the fastlewm world models, written from docs/model.md §2 (not from LeWM's code).
+
+The one PyTorch module set of the project: `cem_bench.py` and `train_bench.py` time it, and
+`crates/interop/scripts/make_fixtures.py` (LeWM checkpoint parity) and
+`crates/interop/scripts/make_torch_reference.py` (our own runs) compute fixtures with it, which
+`crates/interop/tests/` compare with our burn model and fused engine at 1e-4. So the network the
+speed comparison times is the one shown to reproduce ours.
 
 Sizes come from the Rust `ModelConfig` JSON, so the shapes and parameter counts are the Rust
 ones by construction; `parameter_counts` names the parts the way `fastlewm model-info` does,
-and the Rust side compares the two.
+and the Rust side compares the two. Module and parameter names are burn's (`load_run` reads a
+run directory's `model.safetensors` by them); `lewm_state_dict` / `load_lewm_state_dict` give
+and take LeWM's checkpoint keys instead.
 
 In eval mode (planning) dropout is off and BatchNorm uses running statistics; in train mode
 (`train_bench.py`) dropout acts where the Rust model has it: on the attention weights, on the
@@ -10,10 +18,20 @@ attention output and inside the MLP (after GELU and after the second linear) of 
 predictor, the prefix encoder and the parallel predictor (the ViT has none), and BatchNorm
 normalises over the batch. LeWM's rollout re-runs the whole (truncated) context at every step, as LeWM's own
 planning code does; Fast-LeWM predicts all H latents in one pass.
+
+Planning (`plan_anchor` + `predict_terminal_shared`) takes the savings our engine takes for one
+anchor shared by every candidate, where they are exact: Fast-LeWM's state token and its
+keys/values once per plan, the first modulation head folded with the anchor, the action
+embedder's two linears merged, and the last prefix layer's query for the last token only.
+`predict` / `predict_terminal` stay the plain forward they are checked against.
 """
 
+import json
 import math
+import pathlib
+import re
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -69,6 +87,16 @@ class Attention(nn.Module):
         y = F.scaled_dot_product_attention(q[:, :, -1:], k, v, dropout_p=p)
         return self.out(y.transpose(1, 2).reshape(b, 1, self.heads * self.head_dim))
 
+    def heads_of(self, y, parts):
+        """Projection output [B, T, parts * heads * head_dim] -> `parts` tensors [B, heads, T, head_dim]."""
+        b, t, _ = y.shape
+        return y.view(b, t, parts, self.heads, self.head_dim).permute(2, 0, 3, 1, 4).unbind(0)
+
+    def project_out(self, y):
+        """Attention context [B, heads, T, head_dim] -> output projection [B, T, width]."""
+        b, _, t, _ = y.shape
+        return self.out(y.transpose(1, 2).reshape(b, t, self.heads * self.head_dim))
+
 
 class Mlp(nn.Module):
     """Linear -> exact GELU -> dropout -> Linear -> dropout."""
@@ -105,7 +133,7 @@ class Block(nn.Module):
 
 
 class Projector(nn.Module):
-    """Linear -> BatchNorm1d -> GELU -> Linear (SPEC §2.1); also LeWM's pred_proj."""
+    """Linear -> BatchNorm1d -> GELU -> Linear (docs/model.md §2.1); also LeWM's pred_proj."""
 
     def __init__(self, d_in, hidden, d_out):
         super().__init__()
@@ -134,7 +162,8 @@ class VitEncoder(nn.Module):
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
     def forward(self, frames):
-        x = (frames.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
+        # In the module's dtype (float64 for the parity fixtures), not always float32.
+        x = (frames.permute(0, 3, 1, 2).to(self.mean.dtype) / 255.0 - self.mean) / self.std
         x = self.patch_embed(x).flatten(2).transpose(1, 2)
         x = torch.cat([self.cls_token.expand(x.shape[0], -1, -1), x], 1) + self.pos_embed
         for block in self.blocks:
@@ -143,7 +172,7 @@ class VitEncoder(nn.Module):
 
 
 class ActionEmbedder(nn.Module):
-    """Linear(5A -> 10) -> Linear(10 -> hidden) -> SiLU -> Linear(hidden -> D) (SPEC §2.2)."""
+    """Linear(5A -> 10) -> Linear(10 -> hidden) -> SiLU -> Linear(hidden -> D) (docs/model.md §2.2)."""
 
     def __init__(self, a, block_dim, d):
         super().__init__()
@@ -155,7 +184,7 @@ class ActionEmbedder(nn.Module):
         return self.fc2(F.silu(self.fc1(self.bottleneck(blocks))))
 
 
-# ---------------------------------------------------------------- LeWM (SPEC §2.3)
+# ---------------------------------------------------------------- LeWM (docs/model.md §2.3)
 
 
 class ConditionalBlock(nn.Module):
@@ -218,7 +247,7 @@ class LewmDynamics(nn.Module):
         return latents[:, 1:]
 
 
-# ---------------------------------------------------------------- Fast-LeWM (SPEC §2.4)
+# ---------------------------------------------------------------- Fast-LeWM (docs/model.md §2.4)
 
 
 class StateToken(nn.Module):
@@ -250,8 +279,60 @@ class PrefixEncoder(nn.Module):
         for block in blocks[:-1] if last_only else blocks:
             tokens = block(tokens)
         if last_only:
-            tokens = blocks[-1].forward_last(tokens)
+            tokens = blocks[-1].forward_last(tokens) if blocks else tokens[:, -1:]
         return self.norm(tokens)
+
+    def state_kv(self, state):
+        """The keys and values of one state token [1, 1, D] (position added) at every layer,
+        ([1, heads, 1, head_dim], same) per layer. Position 0 of a causal encoder attends to
+        itself alone (its context is its own value), so its whole path is a function of z_t:
+        with one anchor for every candidate it runs once per plan, as in our engine
+        (crates/engine/src/fast_lewm.rs, `state_kv`). Inference only."""
+        kv, x = [], state
+        for block in self.blocks:
+            a = block.attn
+            _, k, v = a.heads_of(a.qkv(block.norm1(x)), 3)
+            kv.append((k, v))
+            x = x + a.project_out(v)
+            x = x + block.mlp(block.norm2(x))
+        return tuple(kv)
+
+    def forward_shared(self, actions, kv):
+        """The last prefix [B, 1, D] of action tokens [B, H, D] (positions added) behind a state
+        token whose keys/values `kv` (from `state_kv`; empty without a state token) every
+        candidate shares: queries, attention and MLPs for the action tokens alone, and in the
+        last layer, past the keys/values, for the last token alone (only the norm reads that
+        layer, and the planner's cost only the last prefix). Inference only."""
+        x, (b, h, _) = actions, actions.shape
+        offset = 1 if kv else 0
+        # Action token i sees the state token and action tokens 0..=i (bottom-right aligned,
+        # which sdpa's is_causal is not when there are more keys than queries).
+        mask = torch.ones(h, h + 1, dtype=torch.bool, device=x.device).tril(1) if offset else None
+        if not self.blocks:
+            x = x[:, -1:]
+        for i, block in enumerate(self.blocks):
+            a, last = block.attn, i + 1 == len(self.blocks)
+            n = block.norm1(x)
+            if last:
+                # The qkv weight's rows are [queries | keys | values]: split, not copied.
+                inner, w, bias = a.heads * a.head_dim, a.qkv.weight, a.qkv.bias
+                (q,) = a.heads_of(F.linear(n[:, -1:], w[:inner], bias[:inner]), 1)
+                k, v = a.heads_of(F.linear(n, w[inner:], bias[inner:]), 2)
+            else:
+                q, k, v = a.heads_of(a.qkv(n), 3)
+            if offset:
+                sk, sv = kv[i]
+                k = torch.cat([sk.expand(b, -1, -1, -1), k], 2)
+                v = torch.cat([sv.expand(b, -1, -1, -1), v], 2)
+            if last:  # the last token sees every key
+                y = F.scaled_dot_product_attention(q, k, v)
+            elif offset:
+                y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+            else:
+                y = F.scaled_dot_product_attention(q, k, v, is_causal=True)
+            x = (x[:, -1:] if last else x) + a.project_out(y)
+            x = x + block.mlp(block.norm2(x))
+        return self.norm(x)
 
 
 class ModulatedBlock(nn.Module):
@@ -266,6 +347,25 @@ class ModulatedBlock(nn.Module):
     def forward(self, z, prefixes):
         shift, scale, gate = self.mod_fc2(F.silu(self.mod_fc1(F.silu(prefixes)))).chunk(3, -1)
         return z + gate * self.mlp(modulate(plain_norm(z), shift, scale))
+
+    def folded_head(self, z):
+        """mod_fc2 for rows that all hold the anchor z [1, D]: weight [2D, hidden] and bias [2D]
+        giving the MLP's input and the gate directly. With a = LN(z) shared, the modulated
+        input a (1 + scale) + shift = h (Ws diag(a) + Wt) + a (1 + bs) + bt is affine in the
+        modulation hidden layer h, so one D-wide product replaces the scale and shift ones and
+        the norm goes (our engine's `shared_anchor_head`, crates/engine/src/predictor.rs).
+        Exact only where z is that anchor: the first block."""
+        a = plain_norm(z)[0]
+        w_shift, w_scale, w_gate = self.mod_fc2.weight.chunk(3, 0)
+        b_shift, b_scale, b_gate = self.mod_fc2.bias.chunk(3, 0)
+        weight = torch.cat([w_scale * a[:, None] + w_shift, w_gate], 0)
+        bias = torch.cat([a * (1 + b_scale) + b_shift, b_gate], 0)
+        return weight, bias
+
+    def forward_folded(self, z, prefixes, weight, bias):
+        """`forward` for rows that all start at the anchor z [1, D] that `folded_head` folded."""
+        u, gate = F.linear(F.silu(self.mod_fc1(F.silu(prefixes))), weight, bias).chunk(2, -1)
+        return z + gate * self.mlp(u)
 
 
 class ParallelPredictor(nn.Module):
@@ -308,6 +408,32 @@ class FastLewmDynamics(nn.Module):
                 prefixes = prefixes[:, 1:]
         return self.predictor(z, prefixes)
 
+    def anchor(self, z):
+        """What every candidate of a plan shares, from its anchor z [1, D]: the action
+        embedder's bottleneck and first linear merged (no activation between them), the state
+        token's keys/values at every prefix layer, and the first predictor block's folded
+        modulation head. Once per plan; a tuple of tensors, so torch.compile takes it as input."""
+        ae = self.action_encoder
+        act_w = ae.fc1.weight @ ae.bottleneck.weight
+        act_b = ae.fc1.weight @ ae.bottleneck.bias + ae.fc1.bias
+        kv = ()
+        if self.state_token is not None:
+            kv = self.prefix_encoder.state_kv((self.state_token(z) + self.positions[0]).unsqueeze(1))
+        head = self.predictor.blocks[0].folded_head(z) if len(self.predictor.blocks) else ()
+        return z, act_w, act_b, kv, head
+
+    def predict_terminal_shared(self, anchor, blocks):
+        """`forward(z, blocks, last_only=True)` for candidates blocks [B, H, 5A] that all start at
+        the anchor of `anchor`: the latent after all H blocks, [B, 1, D]."""
+        z, act_w, act_b, kv, head = anchor
+        actions = self.action_encoder.fc2(F.silu(F.linear(blocks, act_w, act_b)))
+        h = actions.shape[1]
+        prefix = self.prefix_encoder.forward_shared(actions + self.positions[1 : h + 1], kv)
+        out = z.expand(blocks.shape[0], 1, -1)
+        for i, block in enumerate(self.predictor.blocks):
+            out = block.forward_folded(z, prefix, *head) if i == 0 else block(out, prefix)
+        return out
+
 
 # ---------------------------------------------------------------- the whole model
 
@@ -343,6 +469,19 @@ class WorldModel(nn.Module):
             return self.dynamics(z, blocks, last_only=True)
         return self.dynamics(z, blocks)[:, -1:]
 
+    def plan_anchor(self, z):
+        """Once per plan, from the anchor z [1, D]: what `predict_terminal_shared` reads (for
+        Fast-LeWM see `FastLewmDynamics.anchor`; LeWM shares nothing but z)."""
+        if isinstance(self.dynamics, FastLewmDynamics):
+            return self.dynamics.anchor(z)
+        return (z,)
+
+    def predict_terminal_shared(self, anchor, blocks):
+        """`predict_terminal` with the savings one shared anchor allows (the planner's path)."""
+        if isinstance(self.dynamics, FastLewmDynamics):
+            return self.dynamics.predict_terminal_shared(anchor, blocks)
+        return self.predict_terminal(anchor[0], blocks)
+
     def parameter_counts(self):
         """Trainable parameters per part, named as `fastlewm model-info` names them."""
         dyn = self.dynamics
@@ -370,3 +509,194 @@ def randomise(model, std=0.05, seed=0):
             module.running_mean.copy_(torch.randn(module.running_mean.shape, generator=g) * std)
             module.running_var.copy_(torch.rand(module.running_var.shape, generator=g) * 1.5 + 0.5)
     return model.eval()
+
+
+# ---------------------------------------------------------------- our run directories
+
+
+# safetensors dtype names -> numpy (the ones burn writes, and LeWM's counters).
+SAFETENSORS_DTYPES = {"F32": "<f4", "F64": "<f8", "I64": "<i8", "I32": "<i4"}
+
+
+def read_safetensors(path):
+    """name -> numpy array of a .safetensors file (8-byte little-endian header length, a JSON
+    header of dtype / shape / data_offsets, then the raw data), read here so that the bench's
+    venv needs nothing beyond torch and numpy."""
+    raw = pathlib.Path(path).read_bytes()
+    n = int.from_bytes(raw[:8], "little")
+    header, data = json.loads(raw[8 : 8 + n]), memoryview(raw)[8 + n :]
+    out = {}
+    for name, meta in header.items():
+        if name == "__metadata__":
+            continue
+        start, end = meta["data_offsets"]
+        out[name] = np.frombuffer(data[start:end], dtype=SAFETENSORS_DTYPES[meta["dtype"]]).reshape(meta["shape"]).copy()
+    return out
+
+
+def burn_key(name):
+    """Our module's name for one of burn's: the dynamics enum's variant goes
+    (`dynamics.FastLewm.x` -> `dynamics.x`) and LayerNorm / BatchNorm gamma, beta are
+    weight, bias; every other name is the same by construction."""
+    name = re.sub(r"^dynamics\.(Lewm|FastLewm)\.", "dynamics.", name)
+    return re.sub(r"\.gamma$", ".weight", re.sub(r"\.beta$", ".bias", name))
+
+
+def load_burn_state(model, tensors, path="weights"):
+    """Fill `model` from burn's tensors (`WorldModel::save`): names by `burn_key`, burn's
+    Linear weights [in, out] transposed to torch's [out, in], the patch linear
+    [3 p p, W] (rows in (channel, row, column) order, a flattened conv kernel) reshaped to the
+    patch conv [W, 3, p, p]. Every tensor must land on a parameter or buffer of the same shape
+    and every parameter and running statistic must be filled (BatchNorm's num_batches_tracked,
+    which burn does not keep, stays 0)."""
+    own = model.state_dict()
+    state, problems = {}, []
+    for name, array in tensors.items():
+        key = burn_key(name)
+        if key not in own:
+            problems.append(f"unexpected {name}")
+            continue
+        t = torch.from_numpy(array).to(own[key].dtype)
+        if key == "encoder.patch_embed.weight":
+            t = t.T.reshape(own[key].shape)
+        elif t.dim() == 2 and key.endswith(".weight"):
+            t = t.T
+        if tuple(t.shape) != tuple(own[key].shape):
+            problems.append(f"{name} has shape {list(array.shape)}, {key} is {list(own[key].shape)}")
+            continue
+        state[key] = t
+    problems += [f"missing {k}" for k in own if k not in state and not k.endswith("num_batches_tracked")]
+    if problems:
+        raise ValueError(f"{path}: does not fit this model config: " + "; ".join(problems))
+    model.load_state_dict(state, strict=False)
+    return model
+
+
+def load_run(run_dir, dtype=torch.float32):
+    """The world model of a fastlewm run directory (`config.json`, a RunConfig whose `model` is
+    the ModelConfig, and burn's `model.safetensors`), in eval mode."""
+    run_dir = pathlib.Path(run_dir)
+    config = json.loads((run_dir / "config.json").read_text())["model"]
+    model = WorldModel(config)
+    load_burn_state(model, read_safetensors(run_dir / "model.safetensors"), run_dir / "model.safetensors")
+    return model.to(dtype).eval()
+
+
+# ---------------------------------------------------------------- LeWM's checkpoint layout
+
+
+def config_from_lewm(m, frameskip=5):
+    """Our ModelConfig (as JSON) for a LeWM model config (its released config.json layout),
+    as `crates/interop/src/lewm_config.rs` reads it: the paper preset with LeWM's sizes."""
+    vit = {"tiny": (192, 12, 3), "small": (384, 12, 6), "base": (768, 12, 12)}[m["encoder"].get("size", "tiny")]
+    e, p, a = m["encoder"], m["predictor"], m["action_encoder"]
+    width = e.get("hidden_size", vit[0])
+    d = p["input_dim"]
+    return {
+        "preset": "lewm-import", "kind": "lewm", "variant": "full",
+        "action_dim": a["input_dim"] // frameskip, "frameskip": frameskip, "horizon": 5,
+        "history": p["num_frames"], "latent_dim": d, "projector_hidden": m["projector"]["hidden_dim"],
+        "dropout": p.get("dropout", 0.0), "sigreg_lambda": 0.09, "sigreg_projections": 1024,
+        "encoder": {"image_size": e["image_size"], "patch_size": e["patch_size"], "width": width,
+                    "depth": e.get("num_hidden_layers", vit[1]), "heads": e.get("num_attention_heads", vit[2]),
+                    "mlp_dim": e.get("intermediate_size", 4 * width), "layer_norm_eps": 1e-12},
+        "action_embedder": {"bottleneck": a.get("smoothed_dim", 10), "hidden": a.get("mlp_scale", 4) * d},
+        "lewm": {"depth": p["depth"], "heads": p["heads"], "head_dim": p.get("dim_head", 64), "mlp_dim": p["mlp_dim"]},
+        "fast": {"state_hidden": 768, "prefix_depth": 3, "prefix_heads": 6 if d % 6 == 0 else 1,
+                 "prefix_mlp_dim": 768, "predictor_depth": 6, "modulation_hidden": 768, "predictor_mlp_dim": 2048},
+    }
+
+
+def lewm_layout(c):
+    """Every key of LeWM's state dict, in LeWM's order, with the name of ours it is and how:
+    (lewm_key, our_key, part), part None (same tensor), ("qkv", i) (HF ViT's separate query,
+    key, value: rows i of our fused qkv), or "conv1d" (the action embedder's 1x1 Conv1d
+    [out, in, 1], our bottleneck Linear [out, in]). The mapping of
+    crates/interop/src/lewm_keys.rs, on torch's side of it (both layouts [out, in] here)."""
+    rows = []
+
+    def same(lewm, ours, part=None):
+        rows.append((lewm, ours, part))
+
+    def dense(lewm, ours, bias=True, part=None):
+        same(f"{lewm}.weight", f"{ours}.weight", part)
+        if bias:
+            same(f"{lewm}.bias", f"{ours}.bias", part)
+
+    def batch_norm(lewm, ours):
+        for leaf in ("weight", "bias", "running_mean", "running_var", "num_batches_tracked"):
+            same(f"{lewm}.{leaf}", f"{ours}.{leaf}")
+
+    same("encoder.embeddings.cls_token", "encoder.cls_token")
+    same("encoder.embeddings.position_embeddings", "encoder.pos_embed")
+    dense("encoder.embeddings.patch_embeddings.projection", "encoder.patch_embed")
+    for i in range(c["encoder"]["depth"]):
+        hf, ours = f"encoder.encoder.layer.{i}", f"encoder.blocks.{i}"
+        for j, part in enumerate(("query", "key", "value")):
+            dense(f"{hf}.attention.attention.{part}", f"{ours}.attn.qkv", part=("qkv", j))
+        dense(f"{hf}.attention.output.dense", f"{ours}.attn.out")
+        dense(f"{hf}.intermediate.dense", f"{ours}.mlp.fc1")
+        dense(f"{hf}.output.dense", f"{ours}.mlp.fc2")
+        dense(f"{hf}.layernorm_before", f"{ours}.norm1")
+        dense(f"{hf}.layernorm_after", f"{ours}.norm2")
+    dense("encoder.layernorm", "encoder.norm")
+    pred = "dynamics.predictor"
+    same("predictor.pos_embedding", f"{pred}.pos_embed")
+    dense("predictor.transformer.norm", f"{pred}.norm")
+    for i in range(c["lewm"]["depth"]):
+        lw, ours = f"predictor.transformer.layers.{i}", f"{pred}.blocks.{i}"
+        dense(f"{lw}.attn.norm", f"{ours}.attn_norm")
+        dense(f"{lw}.attn.to_qkv", f"{ours}.attn.qkv", bias=False)
+        dense(f"{lw}.attn.to_out.0", f"{ours}.attn.out")
+        dense(f"{lw}.mlp.net.0", f"{ours}.mlp_norm")
+        dense(f"{lw}.mlp.net.1", f"{ours}.mlp.fc1")
+        dense(f"{lw}.mlp.net.4", f"{ours}.mlp.fc2")
+        dense(f"{lw}.adaLN_modulation.1", f"{ours}.adaln")
+    dense("action_encoder.patch_embed", "dynamics.action_encoder.bottleneck", part="conv1d")
+    dense("action_encoder.embed.0", "dynamics.action_encoder.fc1")
+    dense("action_encoder.embed.2", "dynamics.action_encoder.fc2")
+    for lewm, ours in (("projector", "projector"), ("pred_proj", "dynamics.pred_proj")):
+        dense(f"{lewm}.net.0", f"{ours}.fc1")
+        batch_norm(f"{lewm}.net.1", f"{ours}.norm")
+        dense(f"{lewm}.net.3", f"{ours}.fc2")
+    return rows
+
+
+def lewm_state_dict(model):
+    """The state dict of a LeWM `WorldModel` under LeWM's keys (what `torch.load` of a
+    released weights.pt gives)."""
+    own = model.state_dict()
+    out = {}
+    for lewm, ours, part in lewm_layout(model.config):
+        t = own[ours]
+        if part == "conv1d" and ours.endswith(".weight"):
+            t = t.unsqueeze(-1)
+        elif isinstance(part, tuple):
+            t = t.chunk(3, 0)[part[1]]
+        out[lewm] = t.clone()
+    return out
+
+
+def load_lewm_state_dict(model, state):
+    """Fill a LeWM `WorldModel` from a state dict under LeWM's keys; like
+    `load_state_dict(strict=True)`, any missing, unexpected or mis-shaped key is an error."""
+    layout = lewm_layout(model.config)
+    want = {lewm for lewm, _, _ in layout}
+    problems = [f"missing {k}" for k in sorted(want - set(state))] + [f"unexpected {k}" for k in sorted(set(state) - want)]
+    if problems:
+        raise KeyError("; ".join(problems))
+    parts, own = {}, model.state_dict()
+    for lewm, ours, part in layout:
+        t = state[lewm]
+        if part == "conv1d" and ours.endswith(".weight"):
+            t = t.squeeze(-1)
+        if isinstance(part, tuple):
+            parts.setdefault(ours, [None] * 3)[part[1]] = t
+            continue
+        parts[ours] = t
+    parts = {k: torch.cat(v, 0) if isinstance(v, list) else v for k, v in parts.items()}
+    bad = [f"{k} has shape {list(v.shape)}, expected {list(own[k].shape)}" for k, v in parts.items() if v.shape != own[k].shape]
+    if bad or set(parts) != set(own):
+        raise ValueError("; ".join(bad + [f"not filled: {k}" for k in sorted(set(own) - set(parts))]))
+    model.load_state_dict(parts, strict=True)
+    return model

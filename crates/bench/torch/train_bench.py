@@ -6,7 +6,7 @@ the prediction loss (LeWM: teacher-forced over the history window; Fast-LeWM: th
 loss from the first latent; targets not detached), SIGReg on fresh unit projections, total =
 prediction + lambda * SIGReg, backward, global grad-norm clipping to 1.0 and AdamW (lr 5e-5,
 weight decay 1e-3, betas 0.9/0.999, eps 1e-8), in fp32 with torch.set_num_threads(threads).
-This is SPEC §2.5-2.6 as the Rust trainer implements it (crates/train/src/trainer.rs).
+This is docs/model.md §2.5-2.6 as the Rust trainer implements it (crates/train/src/trainer.rs).
 
 Driven by the Rust command: started with one `--job` JSON per model ({"config": ModelConfig,
 "batch", "steps", "image_size", "block_dim", "frames": path of uint8 [B, T, S, S, 3],
@@ -48,7 +48,7 @@ KNOTS_T, KNOTS_W = knots_and_weights()
 
 
 def sigreg(z, projections):
-    """SIGReg (SPEC §2.5) of z [T, B, D] along unit projections [D, K]: the mean over T and K of
+    """SIGReg (docs/model.md §2.5) of z [T, B, D] along unit projections [D, K]: the mean over T and K of
     B * sum_k w_k ((mean_b cos(t_k x) - exp(-t_k^2 / 2))^2 + (mean_b sin(t_k x))^2)."""
     t, w = KNOTS_T.to(z.dtype), KNOTS_W.to(z.dtype)
     tx = (z @ projections).unsqueeze(-1) * t
