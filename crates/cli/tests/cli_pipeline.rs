@@ -186,6 +186,25 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     } else {
         assert!(stderr.contains("AMX"), "a CPU without AMX must say so: {stderr}");
     }
+    // A CEM budget that cannot run is one line, not a panic.
+    let (run_s, data_s) = (run.to_str().unwrap(), data.to_str().unwrap());
+    let (code, _, stderr) = fastlewm(&[
+        "eval",
+        "--run",
+        run_s,
+        "--data",
+        data_s,
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--elites",
+        "400",
+    ]);
+    assert_eq!(code, 1, "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("elites must not exceed samples"), "{stderr}");
     // The burn fallback plans through the same interface.
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);

@@ -61,8 +61,12 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, InferError> {
         .map_err(|e| InferError::Model(format!("reading a tensor back: {e:?}")))
 }
 
+/// A shape the model refuses is the caller's mistake; anything else is the model's.
 fn model_error(e: crate::ModelError) -> InferError {
-    InferError::Shape(e.to_string())
+    match e {
+        crate::ModelError::Shape { .. } => InferError::Shape(e.to_string()),
+        other => InferError::Model(other.to_string()),
+    }
 }
 
 impl PlanningModel for BurnPlanning {
@@ -103,6 +107,9 @@ impl PlanningModel for BurnPlanning {
     }
 
     fn predict(&mut self, z: &[f32], blocks: &[f32], batch: usize, nblocks: usize) -> Result<Vec<f32>, InferError> {
+        if batch == 0 {
+            return Ok(Vec::new());
+        }
         let (z, a) = self.inputs(z, blocks, batch, nblocks)?;
         to_vec(self.model.predict(z, a).map_err(model_error)?)
     }
@@ -115,6 +122,9 @@ impl PlanningModel for BurnPlanning {
         nblocks: usize,
         outputs: &[usize],
     ) -> Result<Vec<f32>, InferError> {
+        if batch == 0 {
+            return Ok(Vec::new());
+        }
         let (z, a) = self.inputs(z, blocks, batch, nblocks)?;
         to_vec(self.model.predict_outputs(z, a, outputs).map_err(model_error)?)
     }

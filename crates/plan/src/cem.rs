@@ -120,6 +120,22 @@ impl Optimiser for CemConfig {
         self.horizon
     }
 
+    fn check(&self) -> Result<(), String> {
+        if self.samples == 0 || self.elites == 0 || self.horizon == 0 {
+            return Err(format!(
+                "CEM needs samples, elites and horizon of at least 1 (got {} samples, {} elites, horizon {})",
+                self.samples, self.elites, self.horizon
+            ));
+        }
+        if self.elites > self.samples {
+            return Err(format!(
+                "CEM keeps {} elites of only {} samples: elites must not exceed samples",
+                self.elites, self.samples
+            ));
+        }
+        Ok(())
+    }
+
     fn solve(&self, block_dim: usize, seed: u64, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
         solve(self, block_dim, seed, cost)
     }
@@ -201,6 +217,21 @@ mod tests {
             assert_eq!(firsts[it], means[it - 1], "iteration {it}");
         }
         assert_eq!(r.plan, means[3]);
+    }
+
+    #[test]
+    fn budgets_that_cannot_run_are_refused_by_the_check() {
+        assert!(CemConfig::default().check().is_ok());
+        let too_many = CemConfig {
+            elites: 400,
+            ..Default::default()
+        };
+        assert!(too_many.check().unwrap_err().contains("400 elites of only 300 samples"));
+        let none = CemConfig {
+            samples: 0,
+            ..Default::default()
+        };
+        assert!(none.check().is_err());
     }
 
     #[test]

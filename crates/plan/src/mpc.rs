@@ -71,6 +71,7 @@ impl Planner {
         goal: &[f32],
         seed: u64,
     ) -> Result<(Vec<Vec<f32>>, PlanTiming), PlanError> {
+        self.optimiser.check().map_err(PlanError::Unsupported)?;
         let a = self.action_dim();
         let block = self.frameskip * a;
         if model.block_dim() != block {

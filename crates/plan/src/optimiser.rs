@@ -19,6 +19,11 @@ pub trait Optimiser: Debug + Send + Sync {
     fn name(&self) -> &'static str;
     /// Action blocks per plan (H).
     fn horizon(&self) -> usize;
+    /// Whether the settings can run (the planner asks before every solve), as the one-line
+    /// reason they cannot.
+    fn check(&self) -> Result<(), String> {
+        Ok(())
+    }
     /// Searches from `seed`. `cost` receives a batch of candidates `[n, horizon, block_dim]`
     /// flattened, with `n`, and returns one cost per candidate (the world model wants batches).
     fn solve(&self, block_dim: usize, seed: u64, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution;
