@@ -1,37 +1,10 @@
 //! The fused forward against burn's, on small configs with every parameter randomised (AdaLN-zero
 //! would otherwise hide the modulation paths) and non-trivial BatchNorm running statistics.
 
-use burn::module::{Module, ModuleMapper, Param};
 use burn::prelude::*;
-use burn::tensor::{Distribution, TensorData};
+use burn::tensor::TensorData;
 use fastlewm_engine::Engine;
 use fastlewm_model::{ModelConfig, ModelKind, Variant, WorldModel, frames_tensor};
-
-/// Every float parameter redrawn: gammas 1 + N(0, 0.1), running variances U(0.5, 2), the rest
-/// N(0, 0.08^2) (running means too).
-struct Randomise {
-    path: Vec<String>,
-}
-
-impl ModuleMapper for Randomise {
-    fn enter_module(&mut self, name: &str, _: &str) {
-        self.path.push(name.to_string());
-    }
-    fn exit_module(&mut self, _: &str, _: &str) {
-        self.path.pop();
-    }
-    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let leaf = self.path.last().cloned().unwrap_or_default();
-        param.map(|t| {
-            let (shape, device) = (t.shape(), t.device());
-            match leaf.as_str() {
-                "gamma" => Tensor::random(shape, Distribution::Normal(1.0, 0.1), &device),
-                "running_var" => Tensor::random(shape, Distribution::Uniform(0.5, 2.0), &device),
-                _ => Tensor::random(shape, Distribution::Normal(0.0, 0.08), &device),
-            }
-        })
-    }
-}
 
 /// A small model of the given kind/variant: 32 px frames, 8 px patches, latent 48.
 fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
@@ -66,7 +39,8 @@ fn random_model(config: &ModelConfig, seed: u64) -> (WorldModel, Device) {
     let device = Device::flex();
     device.seed(seed);
     let model = WorldModel::new(config, &device).unwrap();
-    let model = model.map(&mut Randomise { path: Vec::new() });
+    // Gammas 1 + N(0, 0.1^2), running variances U(0.5, 2), the rest N(0, 0.08^2).
+    let model = fastlewm_engine::randomise(model, 0.08);
     (model, device)
 }
 

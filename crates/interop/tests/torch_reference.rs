@@ -25,9 +25,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use burn::module::{Module, ModuleMapper, Param};
 use burn::prelude::*;
-use burn::tensor::{Distribution, TensorData};
+use burn::tensor::TensorData;
 
 use fastlewm_data::ActionStats;
 use fastlewm_data::npy::NpyArray;
@@ -79,33 +78,6 @@ fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
     c.with_variant(variant).unwrap()
 }
 
-/// Every float parameter redrawn, so that no path is trivially zero (AdaLN-zero heads) or one:
-/// gammas 1 + N(0, 0.1^2), running variances U(0.5, 2), everything else N(0, 0.15^2) (running
-/// means too).
-struct Randomise {
-    path: Vec<String>,
-}
-
-impl ModuleMapper for Randomise {
-    fn enter_module(&mut self, name: &str, _: &str) {
-        self.path.push(name.to_string());
-    }
-    fn exit_module(&mut self, _: &str, _: &str) {
-        self.path.pop();
-    }
-    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let leaf = self.path.last().cloned().unwrap_or_default();
-        param.map(|t| {
-            let (shape, device) = (t.shape(), t.device());
-            match leaf.as_str() {
-                "gamma" => Tensor::random(shape, Distribution::Normal(1.0, 0.1), &device),
-                "running_var" => Tensor::random(shape, Distribution::Uniform(0.5, 2.0), &device),
-                _ => Tensor::random(shape, Distribution::Normal(0.0, 0.15), &device),
-            }
-        })
-    }
-}
-
 /// The device RNG is global: tests running side by side must not interleave seed and draws.
 static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -116,9 +88,9 @@ fn write_run(dir: &Path, config: &ModelConfig, seed: u64) {
         let _guard = RNG.lock().unwrap_or_else(|e| e.into_inner());
         let device = Device::flex();
         device.seed(seed);
-        WorldModel::new(config, &device)
-            .unwrap()
-            .map(&mut Randomise { path: Vec::new() })
+        // Gammas 1 + N(0, 0.1^2), running variances U(0.5, 2), the rest N(0, 0.15^2), so that no
+        // path is trivially zero (AdaLN-zero heads) or one.
+        fastlewm_engine::randomise(WorldModel::new(config, &device).unwrap(), 0.15)
     };
     std::fs::create_dir_all(dir).unwrap();
     let run = RunDir::new(dir);
