@@ -75,7 +75,7 @@ pub enum Command {
         /// Write the measurements as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
-        /// Also run the PyTorch reference (crates/bench/torch, eager and torch.compile), interleaved
+        /// Also run the PyTorch reference (crates/bench/pytorch, eager and torch.compile), interleaved
         /// with the engines above; sets up .cache/torch-venv on first use.
         #[arg(long)]
         compare_torch: bool,

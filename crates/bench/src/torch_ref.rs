@@ -1,6 +1,6 @@
 //! The PyTorch side of `bench plan --compare-torch` and `bench train --compare-torch`: a venv
 //! with torch under the project's ignored `.cache/`, and a long-lived script process
-//! (`crates/bench/torch/cem_bench.py --serve`, `crates/bench/torch/train_bench.py`) that works on request. One
+//! (`crates/bench/pytorch/cem_bench.py --serve`, `crates/bench/pytorch/train_bench.py`) that works on request. One
 //! process for the whole benchmark, so torch runs interleave with ours and torch.compile
 //! compiles once.
 
@@ -22,11 +22,11 @@ pub fn project_root() -> PathBuf {
 }
 
 pub fn script_path() -> PathBuf {
-    project_root().join("crates/bench/torch/cem_bench.py")
+    project_root().join("crates/bench/pytorch/cem_bench.py")
 }
 
 pub fn train_script_path() -> PathBuf {
-    project_root().join("crates/bench/torch/train_bench.py")
+    project_root().join("crates/bench/pytorch/train_bench.py")
 }
 
 pub fn venv_dir() -> PathBuf {
@@ -37,9 +37,12 @@ fn venv_python() -> PathBuf {
     venv_dir().join("bin/python")
 }
 
+/// Whether `python` has a real torch. Run from `/` and asking for a version: from a folder that
+/// holds a `torch/` directory, `import torch` alone would succeed on a namespace package.
 fn imports_torch(python: &Path) -> bool {
     Command::new(python)
-        .args(["-c", "import torch"])
+        .args(["-c", "import torch, numpy; torch.__version__"])
+        .current_dir("/")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()

@@ -1,7 +1,7 @@
 //! `fastlewm bench train`: training throughput (clips per second) of the trainer's own step
 //! (`fastlewm_train::train_step`: loss, backward, global clipping, AdamW) for LeWM and
 //! Fast-LeWM at a preset, optionally side by side with the PyTorch reference
-//! (`crates/bench/torch/train_bench.py`, eager and torch.compile) on the same real clip batch,
+//! (`crates/bench/pytorch/train_bench.py`, eager and torch.compile) on the same real clip batch,
 //! interleaved round by round.
 
 use std::collections::BTreeMap;
@@ -479,7 +479,7 @@ mod tests {
             z = torch.tensor(d['z']).view(d['t'], d['b'], d['d'])\n\
             a = torch.tensor(d['a']).view(d['d'], d['k'])\n\
             print(float(sigreg(z, a)))\n";
-        let dir = torch_ref::project_root().join("crates/bench/torch");
+        let dir = torch_ref::project_root().join("crates/bench/pytorch");
         let mut child = Command::new(&python)
             .args(["-c", script])
             .arg(&dir)

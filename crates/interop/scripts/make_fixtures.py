@@ -1,7 +1,7 @@
 """Parity fixtures for `fastlewm import-lewm`, written from docs/model.md §2 (not from LeWM's code).
 
 Builds the LeWM world model from the project's one PyTorch module set
-(`crates/bench/torch/models.py`, the network `bench plan --compare-torch` times), draws random
+(`crates/bench/pytorch/models.py`, the network `bench plan --compare-torch` times), draws random
 weights for a small config, and saves them under the keys of LeWM's released checkpoints
 (`models.lewm_state_dict`: `encoder.embeddings.*`, `encoder.encoder.layer.N.*`,
 `encoder.layernorm.*`, `projector.net.*`, `action_encoder.*`, `predictor.*`, `pred_proj.net.*`,
@@ -37,8 +37,8 @@ import numpy as np
 import torch
 from torch import nn
 
-# The one PyTorch module set (crates/bench/torch/models.py).
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench" / "torch"))
+# The one PyTorch module set (crates/bench/pytorch/models.py).
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench" / "pytorch"))
 from models import ConditionalBlock, WorldModel, config_from_lewm, lewm_state_dict, load_lewm_state_dict  # noqa: E402
 
 # The small config of the fixtures: 32 px frames, 8 px patches, a 2-layer 48-wide ViT, a 2-layer

@@ -1,7 +1,7 @@
 """PyTorch's outputs for one of our run directories, for `crates/interop/tests/torch_reference.rs`.
 
 The speed comparison of `fastlewm bench plan --compare-torch` times the PyTorch module set of
-`crates/bench/torch/models.py`; this script runs that same module set on the weights of one of
+`crates/bench/pytorch/models.py`; this script runs that same module set on the weights of one of
 our runs (`models.load_run`: the run's `config.json` + burn's `model.safetensors`), so that the
 Rust test can show that it computes what our burn model and fused engine compute (max abs
 diff <= 1e-4), i.e. that the two sides of the comparison run the same network. Every verb the
@@ -36,8 +36,8 @@ import sys
 import numpy as np
 import torch
 
-# The one PyTorch module set (crates/bench/torch/models.py).
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench" / "torch"))
+# The one PyTorch module set (crates/bench/pytorch/models.py).
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench" / "pytorch"))
 from models import load_run  # noqa: E402
 
 FRAMES = 4

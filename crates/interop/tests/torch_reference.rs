@@ -1,5 +1,5 @@
 //! One PyTorch reference: the module set `bench plan --compare-torch` times
-//! (`crates/bench/torch/models.py`), run on the weights of one of our runs by
+//! (`crates/bench/pytorch/models.py`), run on the weights of one of our runs by
 //! `crates/interop/scripts/make_torch_reference.py`, must reproduce what our burn model and our
 //! fused engine compute from the same run (max abs diff <= 1e-4): latents, every predicted
 //! latent (Fast-LeWM's H prefixes; LeWM's autoregressive rollout), from one shared anchor and
