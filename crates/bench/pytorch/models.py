@@ -15,14 +15,14 @@ and take LeWM's checkpoint keys instead.
 In eval mode (planning) dropout is off and BatchNorm uses running statistics; in train mode
 (`train_bench.py`) dropout acts where the Rust model has it: on the attention weights, on the
 attention output and inside the MLP (after GELU and after the second linear) of the LeWM
-predictor, the prefix encoder and the parallel predictor (the ViT has none), and BatchNorm
-normalises over the batch. LeWM's rollout re-runs the whole (truncated) context at every step, as LeWM's own
+predictor, and on the value branch and inside the MLP of Fast-LeWM's pointwise predictor (the
+ViT and the prefix encoder have none), and BatchNorm normalises over the batch. LeWM's rollout re-runs the whole (truncated) context at every step, as LeWM's own
 planning code does; Fast-LeWM predicts all H latents in one pass.
 
 Planning (`plan_anchor` + `predict_terminal_shared`) takes the savings our engine takes for one
-anchor shared by every candidate, where they are exact: Fast-LeWM's state token and its
-keys/values once per plan, the first modulation head folded with the anchor, the action
-embedder's two linears merged, and the last prefix layer's query for the last token only.
+anchor shared by every candidate, where they are exact: Fast-LeWM's latent token and its
+keys/values once per plan, the fusion folded with the anchor, each value branch as one layer,
+the action tokens' two linears merged, and the last prefix layer's query for the last token only.
 `predict` / `predict_terminal` stay the plain forward they are checked against.
 """
 
@@ -247,77 +247,113 @@ class LewmDynamics(nn.Module):
         return latents[:, 1:]
 
 
-# ---------------------------------------------------------------- Fast-LeWM (docs/model.md §2.4)
+# ---------------------------------------------------------------- Fast-LeWM (docs/model.md §2.4, the authors' release)
 
 
-class StateToken(nn.Module):
+class LatentToken(nn.Module):
+    """The prefix encoder's first token, Linear -> GELU -> Linear of z_t."""
+
     def __init__(self, d, hidden):
         super().__init__()
         self.fc1 = nn.Linear(d, hidden)
         self.fc2 = nn.Linear(hidden, d)
 
     def forward(self, z):
-        return self.fc2(F.silu(self.fc1(z)))
+        return self.fc2(F.gelu(self.fc1(z)))
+
+
+class PrefixBlock(nn.Module):
+    """Causal block normalised twice before each branch (parameter-free, then the branch's own
+    affine LayerNorm), qkv without bias, no dropout."""
+
+    def __init__(self, d, f):
+        super().__init__()
+        self.attn_norm = nn.LayerNorm(d)
+        self.attn = Attention(d, f["prefix_heads"], f["prefix_head_dim"], qkv_bias=False, causal=True)
+        self.mlp_norm = nn.LayerNorm(d)
+        self.mlp = Mlp(d, f["prefix_mlp_dim"])
+
+    def attn_input(self, x):
+        return self.attn_norm(plain_norm(x))
+
+    def mlp_branch(self, x):
+        return x + self.mlp(self.mlp_norm(plain_norm(x)))
+
+    def forward(self, x):
+        return self.mlp_branch(x + self.attn(self.attn_input(x)))
+
+    def forward_last(self, x):
+        """The block's output at the last position only."""
+        return self.mlp_branch(x[:, -1:] + self.attn.forward_last(self.attn_input(x)))
 
 
 class PrefixEncoder(nn.Module):
-    """Causal pre-norm transformer over [state token, action tokens], final LayerNorm."""
+    """Action tokens behind the latent token, sinusoidal positions from 0, the causal blocks, a
+    final norm, the latent position dropped, an output norm."""
 
     def __init__(self, c):
         super().__init__()
         d, f = c["latent_dim"], c["fast"]
-        self.blocks = nn.ModuleList(
-            Block(d, f["prefix_heads"], f["prefix_mlp_dim"], 1e-5, causal=True, dropout=c["dropout"])
-            for _ in range(f["prefix_depth"])
-        )
+        self.tokens = ActionEmbedder({"bottleneck": f["token_dim"], "hidden": f["token_hidden"]}, action_block_dim(c), d)
+        self.latent = LatentToken(d, f["latent_hidden"]) if c["variant"] != "no-state-token" else None
+        self.blocks = nn.ModuleList(PrefixBlock(d, f) for _ in range(f["prefix_depth"]))
         self.norm = nn.LayerNorm(d)
+        self.out_norm = nn.LayerNorm(d)
+        self.register_buffer("positions", sinusoidal_positions(c["horizon"] + 1, d), persistent=False)
 
-    def forward(self, tokens, last_only=False):
-        """All positions [B, T, D], or with `last_only` the last [B, 1, D]: the last block then
-        runs past its keys/values on that token alone, as the Rust engine does."""
+    def forward(self, z, blocks, last_only=False):
+        """Prefixes [B, H, D] of z [B, D] and blocks [B, H, 5A], or with `last_only` the last
+        [B, 1, D]: the last block then runs past its keys/values on that token alone."""
+        actions = self.tokens(blocks)
+        h = actions.shape[1]
+        if self.latent is None:
+            x, offset = actions + self.positions[:h], 0
+        else:
+            x = torch.cat([self.latent(z).unsqueeze(1), actions], 1) + self.positions[: h + 1]
+            offset = 1
         blocks = list(self.blocks)
         for block in blocks[:-1] if last_only else blocks:
-            tokens = block(tokens)
+            x = block(x)
         if last_only:
-            tokens = blocks[-1].forward_last(tokens) if blocks else tokens[:, -1:]
-        return self.norm(tokens)
+            x = blocks[-1].forward_last(x) if blocks else x[:, -1:]
+        else:
+            x = x[:, offset:]
+        return self.out_norm(self.norm(x))
 
-    def state_kv(self, state):
-        """The keys and values of one state token [1, 1, D] (position added) at every layer,
+    def latent_kv(self, z):
+        """The keys and values of the latent token of one anchor z [1, D] at every layer,
         ([1, heads, 1, head_dim], same) per layer. Position 0 of a causal encoder attends to
         itself alone (its context is its own value), so its whole path is a function of z_t:
         with one anchor for every candidate it runs once per plan, as in our engine
         (crates/engine/src/fast_lewm.rs, `state_kv`). Inference only."""
-        kv, x = [], state
+        kv, x = [], (self.latent(z) + self.positions[0]).unsqueeze(1)
         for block in self.blocks:
             a = block.attn
-            _, k, v = a.heads_of(a.qkv(block.norm1(x)), 3)
+            _, k, v = a.heads_of(a.qkv(block.attn_input(x)), 3)
             kv.append((k, v))
-            x = x + a.project_out(v)
-            x = x + block.mlp(block.norm2(x))
+            x = block.mlp_branch(x + a.project_out(v))
         return tuple(kv)
 
     def forward_shared(self, actions, kv):
-        """The last prefix [B, 1, D] of action tokens [B, H, D] (positions added) behind a state
-        token whose keys/values `kv` (from `state_kv`; empty without a state token) every
-        candidate shares: queries, attention and MLPs for the action tokens alone, and in the
-        last layer, past the keys/values, for the last token alone (only the norm reads that
-        layer, and the planner's cost only the last prefix). Inference only."""
+        """The last prefix [B, 1, D] of action tokens [B, H, D] (positions added) behind a latent
+        token whose keys/values `kv` (from `latent_kv`; empty without one) every candidate
+        shares: queries, attention and MLPs for the action tokens alone, and in the last layer,
+        past the keys/values, for the last token alone. Inference only."""
         x, (b, h, _) = actions, actions.shape
         offset = 1 if kv else 0
-        # Action token i sees the state token and action tokens 0..=i (bottom-right aligned,
+        # Action token i sees the latent token and action tokens 0..=i (bottom-right aligned,
         # which sdpa's is_causal is not when there are more keys than queries).
         mask = torch.ones(h, h + 1, dtype=torch.bool, device=x.device).tril(1) if offset else None
         if not self.blocks:
             x = x[:, -1:]
         for i, block in enumerate(self.blocks):
             a, last = block.attn, i + 1 == len(self.blocks)
-            n = block.norm1(x)
+            n = block.attn_input(x)
             if last:
                 # The qkv weight's rows are [queries | keys | values]: split, not copied.
-                inner, w, bias = a.heads * a.head_dim, a.qkv.weight, a.qkv.bias
-                (q,) = a.heads_of(F.linear(n[:, -1:], w[:inner], bias[:inner]), 1)
-                k, v = a.heads_of(F.linear(n, w[inner:], bias[inner:]), 2)
+                inner, w = a.heads * a.head_dim, a.qkv.weight
+                (q,) = a.heads_of(F.linear(n[:, -1:], w[:inner]), 1)
+                k, v = a.heads_of(F.linear(n, w[inner:]), 2)
             else:
                 q, k, v = a.heads_of(a.qkv(n), 3)
             if offset:
@@ -330,109 +366,129 @@ class PrefixEncoder(nn.Module):
                 y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
             else:
                 y = F.scaled_dot_product_attention(q, k, v, is_causal=True)
-            x = (x[:, -1:] if last else x) + a.project_out(y)
-            x = x + block.mlp(block.norm2(x))
-        return self.norm(x)
+            x = block.mlp_branch((x[:, -1:] if last else x) + a.project_out(y))
+        return self.out_norm(self.norm(x))
 
 
-class ModulatedBlock(nn.Module):
-    """z += gate * MLP(modulate(LN(z), shift, scale)), modulation from SiLU -> Linear -> SiLU -> Linear."""
+class PointwiseBlock(nn.Module):
+    """x += gate_v * Out(V(LN_v(modulate(LN x)))), x += gate_m * MLP(LN_m(modulate(LN x))), the six
+    vectors from Linear(SiLU(p)); every row on its own."""
 
     def __init__(self, d, f, dropout=0.0):
         super().__init__()
-        self.mod_fc1 = nn.Linear(d, f["modulation_hidden"])
-        self.mod_fc2 = nn.Linear(f["modulation_hidden"], 3 * d)
+        vi = f["value_heads"] * f["value_head_dim"]
+        self.modulation = nn.Linear(d, 6 * d)
+        self.value_norm = nn.LayerNorm(d)
+        self.to_v = nn.Linear(d, vi, bias=False)
+        self.to_out = nn.Linear(vi, d)
+        self.mlp_norm = nn.LayerNorm(d)
         self.mlp = Mlp(d, f["predictor_mlp_dim"], dropout)
+        self.drop = nn.Dropout(dropout)
 
-    def forward(self, z, prefixes):
-        shift, scale, gate = self.mod_fc2(F.silu(self.mod_fc1(F.silu(prefixes)))).chunk(3, -1)
-        return z + gate * self.mlp(modulate(plain_norm(z), shift, scale))
+    def forward(self, x, p, silu_p=None, value=None):
+        """`silu_p` SiLU(p) when the caller has it; `value` the folded value branch
+        (`folded_value`) to use instead of the three layers."""
+        sv, cv, gv, sm, cm, gm = self.modulation(F.silu(p) if silu_p is None else silu_p).chunk(6, -1)
+        h = modulate(plain_norm(x), sv, cv)
+        if value is None:
+            v = self.drop(self.to_out(self.to_v(self.value_norm(h))))
+        else:
+            v = F.linear(F.layer_norm(h, h.shape[-1:], eps=1e-5), *value)
+        x = x + gv * v
+        return x + gm * self.mlp(self.mlp_norm(modulate(plain_norm(x), sm, cm)))
 
-    def folded_head(self, z):
-        """mod_fc2 for rows that all hold the anchor z [1, D]: weight [2D, hidden] and bias [2D]
-        giving the MLP's input and the gate directly. With a = LN(z) shared, the modulated
-        input a (1 + scale) + shift = h (Ws diag(a) + Wt) + a (1 + bs) + bt is affine in the
-        modulation hidden layer h, so one D-wide product replaces the scale and shift ones and
-        the norm goes (our engine's `shared_anchor_head`, crates/engine/src/predictor.rs).
-        Exact only where z is that anchor: the first block."""
-        a = plain_norm(z)[0]
-        w_shift, w_scale, w_gate = self.mod_fc2.weight.chunk(3, 0)
-        b_shift, b_scale, b_gate = self.mod_fc2.bias.chunk(3, 0)
-        weight = torch.cat([w_scale * a[:, None] + w_shift, w_gate], 0)
-        bias = torch.cat([a * (1 + b_scale) + b_shift, b_gate], 0)
-        return weight, bias
-
-    def forward_folded(self, z, prefixes, weight, bias):
-        """`forward` for rows that all start at the anchor z [1, D] that `folded_head` folded."""
-        u, gate = F.linear(F.silu(self.mod_fc1(F.silu(prefixes))), weight, bias).chunk(2, -1)
-        return z + gate * self.mlp(u)
+    def folded_value(self):
+        """to_out(to_v(LN_v(h))) as one [D, D] layer on the standardised h: nothing nonlinear lies
+        between the three (our engine's `PointwiseBlockWeights::value`). Inference only."""
+        w = self.to_out.weight @ self.to_v.weight
+        return w * self.value_norm.weight, w @ self.value_norm.bias + self.to_out.bias
 
 
-class ParallelPredictor(nn.Module):
+class PointwisePredictor(nn.Module):
+    """z fused with each prefix, x = z + MLP(LN([z, p, z * p])), then the blocks and a final norm."""
+
     def __init__(self, c):
         super().__init__()
         d, f = c["latent_dim"], c["fast"]
-        self.blocks = nn.ModuleList(ModulatedBlock(d, f, c["dropout"]) for _ in range(f["predictor_depth"]))
+        self.fusion_norm = nn.LayerNorm(3 * d)
+        self.fusion_fc1 = nn.Linear(3 * d, f["fusion_hidden"])
+        self.fusion_fc2 = nn.Linear(f["fusion_hidden"], d)
+        self.blocks = nn.ModuleList(PointwiseBlock(d, f, c["dropout"]) for _ in range(f["predictor_depth"]))
+        self.norm = nn.LayerNorm(d)
 
     def forward(self, z, prefixes):
         z = z.unsqueeze(1).expand_as(prefixes)
+        u = torch.cat([z, prefixes, z * prefixes], -1)
+        x = z + self.fusion_fc2(F.gelu(self.fusion_fc1(self.fusion_norm(u))))
         for block in self.blocks:
-            z = block(z, prefixes)
-        return z
+            x = block(x, prefixes)
+        return self.norm(x)
+
+    def fused_anchor(self, z):
+        """The fusion's first product for rows that all hold the anchor z [1, D]: with the
+        affine folded in (W', b'), W' LN(u) + b' = (c0 + M p - mu g) / sigma + b' for
+        u = [z, p, z * p], M = W'_p + W'_zp diag(z), c0 = W'_z z, g = W' 1 (our engine's
+        `AnchorFusion`). Inference only."""
+        d = z.shape[-1]
+        fc1, norm = self.fusion_fc1, self.fusion_norm
+        w = fc1.weight * norm.weight
+        wz, wp, wzp = w.split(d, 1)
+        return wp + wzp * z, wz @ z[0], w.sum(1), fc1.bias + fc1.weight @ norm.bias
+
+    def forward_anchor(self, z, prefixes, fused, values):
+        """`forward` for rows that all start at the anchor z [1, D] that `fused_anchor` folded,
+        with each block's value branch folded (`values`)."""
+        m, c0, g, b = fused
+        zz = z.expand_as(prefixes)
+        var, mean = torch.var_mean(torch.cat([zz, prefixes, zz * prefixes], -1), -1, correction=0, keepdim=True)
+        h = F.gelu((F.linear(prefixes, m) + c0 - mean * g) * torch.rsqrt(var + 1e-5) + b)
+        x = zz + self.fusion_fc2(h)
+        silu_p = F.silu(prefixes)
+        for block, value in zip(self.blocks, values):
+            x = block(x, prefixes, silu_p, value)
+        return self.norm(x)
 
 
 class FastLewmDynamics(nn.Module):
     def __init__(self, c):
         super().__init__()
-        d, f = c["latent_dim"], c["fast"]
-        self.state_token = StateToken(d, f["state_hidden"]) if c["variant"] != "no-state-token" else None
-        self.action_encoder = ActionEmbedder(c["action_embedder"], action_block_dim(c), d)
+        d = c["latent_dim"]
         self.prefix_encoder = PrefixEncoder(c)
-        self.predictor = ParallelPredictor(c)
-        self.register_buffer("positions", sinusoidal_positions(c["horizon"] + 1, d), persistent=False)
+        self.predictor = PointwisePredictor(c)
+        self.pred_proj = Projector(d, c["projector_hidden"], d)
+
+    def project(self, x):
+        b, t, d = x.shape
+        return self.pred_proj(x.reshape(b * t, d)).reshape(b, t, -1)
 
     def forward(self, z, blocks, last_only=False):
         """z [B, D] (rows may be one broadcast anchor), blocks [B, H, 5A] -> all H latents [B, H, D],
-        or with `last_only` the latent after all H blocks [B, 1, D]: predictor token k reads prefix
-        k alone, so the others need not be computed, nor the last prefix layer past its keys and
-        values for any token but the last."""
-        actions = self.action_encoder(blocks)
-        b, h, d = actions.shape
-        if self.state_token is None:
-            prefixes = self.prefix_encoder(actions + self.positions[1 : h + 1], last_only)
-        else:
-            state = self.state_token(z).unsqueeze(1)
-            tokens = torch.cat([state, actions], 1) + self.positions[: h + 1]
-            prefixes = self.prefix_encoder(tokens, last_only)
-            if not last_only:
-                prefixes = prefixes[:, 1:]
-        return self.predictor(z, prefixes)
+        or with `last_only` the latent after all H blocks [B, 1, D]: the predictor reads prefix
+        k alone for output k, so the others need not be computed, nor the last prefix layer
+        past its keys and values for any token but the last."""
+        return self.project(self.predictor(z, self.prefix_encoder(z, blocks, last_only)))
 
     def anchor(self, z):
-        """What every candidate of a plan shares, from its anchor z [1, D]: the action
-        embedder's bottleneck and first linear merged (no activation between them), the state
-        token's keys/values at every prefix layer, and the first predictor block's folded
-        modulation head. Once per plan; a tuple of tensors, so torch.compile takes it as input."""
-        ae = self.action_encoder
-        act_w = ae.fc1.weight @ ae.bottleneck.weight
-        act_b = ae.fc1.weight @ ae.bottleneck.bias + ae.fc1.bias
-        kv = ()
-        if self.state_token is not None:
-            kv = self.prefix_encoder.state_kv((self.state_token(z) + self.positions[0]).unsqueeze(1))
-        head = self.predictor.blocks[0].folded_head(z) if len(self.predictor.blocks) else ()
-        return z, act_w, act_b, kv, head
+        """What every candidate of a plan shares, from its anchor z [1, D]: the action tokens'
+        first two linears merged (no activation between them), the latent token's keys/values
+        at every prefix layer, the fusion folded with z and each block's value branch folded.
+        Once per plan; a tuple of tensors, so torch.compile takes it as input."""
+        t = self.prefix_encoder.tokens
+        act_w = t.fc1.weight @ t.bottleneck.weight
+        act_b = t.fc1.weight @ t.bottleneck.bias + t.fc1.bias
+        kv = self.prefix_encoder.latent_kv(z) if self.prefix_encoder.latent is not None else ()
+        values = tuple(block.folded_value() for block in self.predictor.blocks)
+        return z, act_w, act_b, kv, self.predictor.fused_anchor(z), values
 
     def predict_terminal_shared(self, anchor, blocks):
         """`forward(z, blocks, last_only=True)` for candidates blocks [B, H, 5A] that all start at
         the anchor of `anchor`: the latent after all H blocks, [B, 1, D]."""
-        z, act_w, act_b, kv, head = anchor
-        actions = self.action_encoder.fc2(F.silu(F.linear(blocks, act_w, act_b)))
-        h = actions.shape[1]
-        prefix = self.prefix_encoder.forward_shared(actions + self.positions[1 : h + 1], kv)
-        out = z.expand(blocks.shape[0], 1, -1)
-        for i, block in enumerate(self.predictor.blocks):
-            out = block.forward_folded(z, prefix, *head) if i == 0 else block(out, prefix)
-        return out
+        z, act_w, act_b, kv, fused, values = anchor
+        pe = self.prefix_encoder
+        actions = pe.tokens.fc2(F.silu(F.linear(blocks, act_w, act_b)))
+        h, offset = actions.shape[1], 1 if kv else 0
+        prefix = pe.forward_shared(actions + pe.positions[offset : offset + h], kv)
+        return self.project(self.predictor.forward_anchor(z, prefix, fused, values))
 
 
 # ---------------------------------------------------------------- the whole model
@@ -485,13 +541,11 @@ class WorldModel(nn.Module):
     def parameter_counts(self):
         """Trainable parameters per part, named as `fastlewm model-info` names them."""
         dyn = self.dynamics
-        parts = {"encoder": self.encoder, "projector": self.projector, "action_encoder": dyn.action_encoder}
+        parts = {"encoder": self.encoder, "projector": self.projector}
         if isinstance(dyn, LewmDynamics):
-            parts.update(predictor=dyn.predictor, pred_proj=dyn.pred_proj)
+            parts.update(action_encoder=dyn.action_encoder, predictor=dyn.predictor, pred_proj=dyn.pred_proj)
         else:
-            if dyn.state_token is not None:
-                parts["state_token"] = dyn.state_token
-            parts.update(prefix_encoder=dyn.prefix_encoder, predictor=dyn.predictor)
+            parts.update(prefix_encoder=dyn.prefix_encoder, predictor=dyn.predictor, pred_proj=dyn.pred_proj)
         return {name: sum(p.numel() for p in m.parameters()) for name, m in parts.items()}
 
 

@@ -67,19 +67,25 @@ class Objective(nn.Module):
 
     def forward(self, frames, actions, projections):
         b, t = frames.shape[:2]
-        latents = self.model.encode(frames.flatten(0, 1)).view(b, t, -1)
         dyn = self.model.dynamics
+        terminal = not isinstance(dyn, LewmDynamics) and self.variant == "terminal-only"
+        if terminal and t > 2:
+            # Terminal-only encodes the clip's two ends alone, as the release does.
+            frames = torch.stack([frames[:, 0], frames[:, t - 1]], 1)
+        tf = frames.shape[1]
+        latents = self.model.encode(frames.flatten(0, 1)).view(b, tf, -1)
         if isinstance(dyn, LewmDynamics):
             n = t - 1
             pred = dyn.predict_window(latents[:, :n], dyn.action_encoder(actions[:, :n]))
             prediction = F.mse_loss(pred, latents[:, 1:])
         else:
             h = min(self.horizon, t - 1)
-            pred = dyn(latents[:, 0], actions[:, :h])
-            target = latents[:, 1 : h + 1]
-            if self.variant == "terminal-only":
-                pred, target = pred[:, -1], target[:, -1]
-            prediction = F.mse_loss(pred, target)
+            # Terminal-only predicts the last prefix alone (pred_proj's BatchNorm sees those rows).
+            pred = dyn(latents[:, 0], actions[:, :h], last_only=terminal)
+            if terminal:
+                prediction = F.mse_loss(pred[:, -1], latents[:, -1])
+            else:
+                prediction = F.mse_loss(pred, latents[:, 1 : h + 1])
         reg = sigreg(latents.transpose(0, 1), projections)
         return prediction + self.lam * reg, prediction, reg
 

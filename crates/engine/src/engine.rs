@@ -15,11 +15,10 @@ use crate::error::EngineError;
 use crate::fast_lewm::FastLewmWeights;
 use crate::gemm::tiles_of;
 use crate::lewm::LewmWeights;
-use crate::predictor;
+use crate::predictor::{self, AnchorFusion};
 use crate::schedule::{Balance, on_each_thread, split_rows};
 use crate::scratch::{Buf, Scratch, ScratchPool, grow};
 use crate::vit::VitWeights;
-use crate::weights::Dense;
 
 /// Candidates per Fast-LeWM prefix-encoder chunk: enough rows (x H) for efficient GEMMs, few
 /// enough that a chunk's activations stay in cache.
@@ -36,12 +35,12 @@ enum DynamicsWeights {
 }
 
 /// What Fast-LeWM derives from the last shared anchor (the same z for a whole plan): the
-/// state token's keys/values and the predictor's folded first modulation head.
+/// latent token's keys/values and the predictor's folded fusion.
 #[derive(Default)]
 struct StateCache {
     z: Vec<f32>,
     kv: Vec<f32>,
-    head: Option<Arc<Dense>>,
+    fusion: Option<Arc<AnchorFusion>>,
 }
 
 /// A fused fp32 CPU forward of a world model for planning.
@@ -218,11 +217,11 @@ impl Engine {
                 });
             }
             DynamicsWeights::FastLewm(fast) => {
-                let (cache, head) = if shared {
+                let (cache, fusion) = if shared {
                     let mut cache = self.state_cache.lock().unwrap_or_else(|e| e.into_inner());
-                    if cache.z != z[..d] || cache.head.is_none() {
+                    if cache.z != z[..d] || cache.fusion.is_none() {
                         let mut kv = Vec::new();
-                        if fast.state.is_some() {
+                        if fast.latent.is_some() {
                             kv.resize(fast.state_kv_len(), 0.0);
                             let mut s = self.pool.take();
                             fast.state_kv(&z[..d], 1, &mut s, &mut kv, self.precision);
@@ -230,12 +229,9 @@ impl Engine {
                         }
                         cache.z = z[..d].to_vec();
                         cache.kv = kv;
-                        cache.head = fast
-                            .predictor
-                            .first()
-                            .map(|b| Arc::new(predictor::shared_anchor_head(b, &z[..d])));
+                        cache.fusion = Some(Arc::new(AnchorFusion::new(&fast.predictor.fusion_fc1, &z[..d])));
                     }
-                    (fast.state.is_some().then(|| cache.kv.clone()), cache.head.clone())
+                    (fast.latent.is_some().then(|| cache.kv.clone()), cache.fusion.clone())
                 } else {
                     (None, None)
                 };
@@ -248,7 +244,7 @@ impl Engine {
                     self.fast_task(
                         fast,
                         cache.as_deref(),
-                        head.as_deref(),
+                        fusion.as_deref(),
                         zc,
                         shared,
                         bc,
@@ -279,14 +275,14 @@ impl Engine {
     /// One Fast-LeWM task, end to end: `c` candidates' prefixes in chunks of PREFIX_CHUNK,
     /// then the predictor on all of their rows. `cache`: the shared anchor's state-token
     /// keys/values (else they are computed per chunk from `z`, one anchor per candidate, or the
-    /// one shared row); `head`: the predictor's first modulation head folded for a shared
-    /// anchor. `prefixes` and `out` are the task's `[c, outputs.len(), D]`.
+    /// one shared row); `fusion`: the predictor's fusion folded for a shared anchor.
+    /// `prefixes` and `out` are the task's `[c, outputs.len(), D]`.
     #[allow(clippy::too_many_arguments)]
     fn fast_task(
         &self,
         fast: &FastLewmWeights,
         cache: Option<&[f32]>,
-        head: Option<&Dense>,
+        fusion: Option<&AnchorFusion>,
         z: &[f32],
         shared: bool,
         blocks: &[f32],
@@ -306,7 +302,7 @@ impl Engine {
                 Some(kv) => fast.prefix_chunk(kv, true, bc, n, m, outputs, pc, s, self.precision),
                 None => {
                     let mut kv = std::mem::take(&mut s.kv);
-                    let rows: &[f32] = if fast.state.is_some() {
+                    let rows: &[f32] = if fast.latent.is_some() {
                         let zc = if shared {
                             &z[..d]
                         } else {
@@ -323,12 +319,15 @@ impl Engine {
                 }
             }
         }
-        // The residual stream starts at each row's anchor.
-        for (r, zr) in out.chunks_exact_mut(d).enumerate() {
+        // Each row's anchor.
+        let mut full = std::mem::take(&mut s.full);
+        let anchors = grow(&mut full, c * w * d);
+        for (r, zr) in anchors.chunks_exact_mut(d).enumerate() {
             let cand = r / w;
             zr.copy_from_slice(if shared { &z[..d] } else { &z[cand * d..(cand + 1) * d] });
         }
-        predictor::run(&fast.predictor, head, d, prefixes, out, s, self.precision);
+        predictor::run(&fast.predictor, fusion, d, prefixes, anchors, out, s, self.precision);
+        s.full = full;
     }
 }
 

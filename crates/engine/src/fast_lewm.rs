@@ -1,8 +1,8 @@
-//! Fast-LeWM dynamics (docs/model.md §2.4): the weights, and the action tokens -> causal prefix encoder
-//! part for a chunk of candidates; the parallel modulated predictor over the whole call is
-//! `predictor`.
+//! Fast-LeWM dynamics as the release builds them (docs/model.md §2.4): the weights, and the
+//! action tokens -> causal prefix encoder part for a chunk of candidates; the pointwise
+//! predictor over the whole call is `predictor`.
 //!
-//! The state token (position 0) only ever attends to itself, so its path through the prefix
+//! The latent token (position 0) only ever attends to itself, so its path through the prefix
 //! encoder is a per-row function of z_t; with one anchor for all candidates (CEM) it is run
 //! once per call and its keys/values shared by every candidate.
 
@@ -14,26 +14,22 @@ use crate::action::ActionWeights;
 use crate::attention::{MAX_KEYS, attend_one};
 use crate::bf16::Precision;
 use crate::error::EngineError;
-use crate::gelu::silu_slice;
 use crate::gemm::{Mode, ROW_TILE, gelu_mlp, linear, next_block};
 use crate::kernel::{Lhs, Out, Then};
-use crate::norm::{layer_norm, layer_norm_affine};
+use crate::norm::{double_norm, layer_norm_affine};
+use crate::predictor::PredictorWeights;
 use crate::scratch::{Scratch, grow};
 use crate::transformer::PreNormBlock;
 use crate::weights::{Affine, Dense};
 
-/// Epsilon of the prefix encoder's LayerNorms (the model's own constant).
+/// Epsilon of the prefix encoder's affine LayerNorms (the model's constant).
 const PREFIX_EPS: f64 = fastlewm_model::NORM_EPS;
-
-pub struct ModulatedBlockWeights {
-    pub mod_fc1: Dense,
-    pub mod_fc2: Dense,
-    pub fc1: Dense,
-    pub fc2: Dense,
-}
+/// Epsilon of the parameter-free norm in front of each prefix branch.
+const PLAIN_EPS: f32 = fastlewm_model::ADALN_EPS as f32;
 
 pub struct FastLewmWeights {
-    pub state: Option<(Dense, Dense)>,
+    /// The latent token's MLP (GELU), absent in the no-state-token ablation.
+    pub latent: Option<(Dense, Dense)>,
     pub action: ActionWeights,
     /// Sinusoidal positions 0..=MAX_KEYS, `[MAX_KEYS + 1, D]`, as burn computes them.
     pub positions: Vec<f32>,
@@ -41,8 +37,10 @@ pub struct FastLewmWeights {
     /// The last prefix layer's qkv split into its queries and keys/values: under the planner's
     /// terminal cost only the wanted prefixes need a query there.
     last_qkv_split: Option<Box<(Dense, Dense)>>,
+    /// The transformer's final norm, then the encoder's output norm.
     pub prefix_norm: Affine,
-    pub predictor: Vec<ModulatedBlockWeights>,
+    pub out_norm: Affine,
+    pub predictor: PredictorWeights,
     pub d: usize,
     /// Widest hidden layer of any MLP here (sizes the scratch).
     widest: usize,
@@ -65,43 +63,26 @@ impl FastLewmWeights {
     pub fn new(model: &WorldModel, m: &FastLewmDynamics) -> Result<Self, EngineError> {
         let c = model.config();
         let d = c.latent_dim;
-        let state = match &m.state_token {
-            Some(s) => Some((
-                Dense::from_linear("state_token.fc1", &s.fc1)?,
-                Dense::from_linear("state_token.fc2", &s.fc2)?,
+        let pe = &m.prefix_encoder;
+        let latent = match &pe.latent {
+            Some(l) => Some((
+                Dense::from_linear("prefix.latent.fc1", &l.fc1)?,
+                Dense::from_linear("prefix.latent.fc2", &l.fc2)?,
             )),
             None => None,
         };
-        let prefix: Vec<PreNormBlock> = m
-            .prefix_encoder
+        let prefix: Vec<PreNormBlock> = pe
             .blocks
             .iter()
             .enumerate()
-            .map(|(i, b)| PreNormBlock::new(&format!("prefix.blocks.{i}"), b, c.fast.prefix_heads, PREFIX_EPS))
+            .map(|(i, b)| PreNormBlock::from_prefix_block(&format!("prefix.blocks.{i}"), b, c.fast.prefix_heads, PREFIX_EPS))
             .collect::<Result<_, _>>()?;
-        let predictor: Vec<ModulatedBlockWeights> = m
-            .predictor
-            .blocks
-            .iter()
-            .enumerate()
-            .map(|(i, b)| {
-                let name = format!("predictor.blocks.{i}");
-                Ok(ModulatedBlockWeights {
-                    mod_fc1: Dense::from_linear(&name, &b.mod_fc1)?,
-                    mod_fc2: Dense::from_linear(&name, &b.mod_fc2)?,
-                    fc1: Dense::from_linear(&name, &b.mlp.fc1)?,
-                    fc2: Dense::from_linear(&name, &b.mlp.fc2)?,
-                })
-            })
-            .collect::<Result<_, EngineError>>()?;
+        let predictor = PredictorWeights::new(m)?;
         let widest = prefix
             .iter()
             .map(|b: &PreNormBlock| b.fc1.d_out)
-            .chain(
-                predictor
-                    .iter()
-                    .map(|b: &ModulatedBlockWeights| b.fc1.d_out.max(b.mod_fc1.d_out)),
-            )
+            .chain(latent.iter().map(|(fc1, _)| fc1.d_out))
+            .chain([predictor.widest()])
             .max()
             .unwrap_or(0);
         let last_qkv_split = prefix.last().map(|b| {
@@ -114,11 +95,12 @@ impl FastLewmWeights {
         Ok(Self {
             widest,
             last_qkv_split,
-            state,
-            action: ActionWeights::new("action_encoder", &m.action_encoder)?,
+            latent,
+            action: ActionWeights::new("prefix.tokens", &pe.tokens)?,
             positions: sinusoidal(MAX_KEYS + 1, d),
             prefix,
-            prefix_norm: Affine::from_layer_norm("prefix.norm", &m.prefix_encoder.norm, PREFIX_EPS)?,
+            prefix_norm: Affine::from_layer_norm("prefix.norm", &pe.norm, PREFIX_EPS)?,
+            out_norm: Affine::from_layer_norm("prefix.out_norm", &pe.out_norm, PREFIX_EPS)?,
             predictor,
             d,
         })
@@ -126,45 +108,30 @@ impl FastLewmWeights {
 
     /// Scratch length for hidden activations of `rows` rows (whole rows or one row tile).
     fn hidden_len(&self, rows: usize) -> usize {
-        let state = self.state.as_ref().map_or(0, |(fc1, _)| fc1.d_out);
-        (rows * state.max(self.action.first.d_out)).max(ROW_TILE * self.widest)
+        (rows * self.action.first.d_out).max(ROW_TILE * self.widest)
     }
 
     fn pos(&self, p: usize) -> &[f32] {
         &self.positions[p * self.d..(p + 1) * self.d]
     }
 
-    /// Width of one state-token key/value record: every layer's `[k | v]`.
+    /// Width of one latent-token key/value record: every layer's `[k | v]`.
     pub fn state_kv_len(&self) -> usize {
         self.prefix.iter().map(|b| 2 * b.inner()).sum()
     }
 
-    /// Keys/values of the state token at every prefix layer for `n` anchors `z` (`[n, D]`),
+    /// Keys/values of the latent token at every prefix layer for `n` anchors `z` (`[n, D]`),
     /// into `kv` (`[n, state_kv_len]`). Position 0 sees only itself, so its attention output is
     /// its own value row.
     pub fn state_kv(&self, z: &[f32], n: usize, s: &mut Scratch, kv: &mut [f32], p: Precision) {
-        let Some((fc1, fc2)) = &self.state else {
+        let Some((fc1, fc2)) = &self.latent else {
             return;
         };
         let d = self.d;
-        let hid = grow(&mut s.e, self.hidden_len(n));
+        let hid = grow(&mut s.e, self.hidden_len(n).max(n * fc1.d_out));
         let x = grow(&mut s.a, n * d);
         let mode = Mode::new(p);
-        linear(
-            Lhs::new(z, n, d),
-            fc1,
-            Out::new(hid, fc1.d_out),
-            mode,
-            Parallelism::None,
-        );
-        silu_slice(&mut hid[..n * fc1.d_out]);
-        linear(
-            Lhs::new(hid, n, fc1.d_out),
-            fc2,
-            Out::new(x, d),
-            mode,
-            Parallelism::None,
-        );
+        gelu_mlp(&z[..n * d], n, fc1, fc2, hid, x, mode);
         for row in x.chunks_exact_mut(d) {
             row.iter_mut().zip(self.pos(0)).for_each(|(v, p)| *v += p);
         }
@@ -173,7 +140,7 @@ impl FastLewmWeights {
         for (l, b) in self.prefix.iter().enumerate() {
             let inner = b.inner();
             let normed = grow(&mut s.b, n * d);
-            layer_norm(x, d, b.eps, normed);
+            double_norm(x, d, PLAIN_EPS, b.eps, normed);
             let qkv = grow(&mut s.c, n * 3 * inner);
             linear(
                 Lhs::new(normed, n, d),
@@ -198,17 +165,17 @@ impl FastLewmWeights {
             let h = grow(&mut s.f, n * d);
             linear(Lhs::new(ctx, n, inner), &b.out, Out::new(h, d), mode, Parallelism::None);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
-            layer_norm(x, d, b.eps, normed);
+            double_norm(x, d, PLAIN_EPS, b.eps, normed);
             gelu_mlp(normed, n, &b.fc1, &b.fc2, hid, h, mode);
             x.iter_mut().zip(h.iter()).for_each(|(x, h)| *x += h);
         }
     }
 
     /// The prefix encoder for `c` candidates, up to the form the predictor's modulation heads
-    /// read: `state_kv` holds the state token's keys/values for one anchor per candidate or one
-    /// shared row (from [`Self::state_kv`]; empty without a state token); `blocks`
-    /// `[c, h, block_dim]`. Writes `prefixes` `[c, outputs.len(), D]`: the normed, SiLU'd
-    /// prefixes `outputs` (ascending, below `h`; `0..h` for all of them), which
+    /// read: `state_kv` holds the latent token's keys/values for one anchor per candidate or one
+    /// shared row (from [`Self::state_kv`]; empty without a latent token); `blocks`
+    /// `[c, h, block_dim]`. Writes `prefixes` `[c, outputs.len(), D]`: the prefix tokens
+    /// `outputs` (ascending, below `h`; `0..h` for all of them), which
     /// [`crate::predictor::run`] turns into latents.
     #[allow(clippy::too_many_arguments)]
     pub fn prefix_chunk(
@@ -225,17 +192,16 @@ impl FastLewmWeights {
     ) {
         let d = self.d;
         let rows = c * h;
-        let has_state = self.state.is_some();
+        let has_state = self.latent.is_some();
         let offset = usize::from(has_state);
         assert!(h + offset <= MAX_KEYS, "horizon {h} too long");
 
-        // Action tokens + positions (1..=h with a state token, 1..=h without: burn narrows the
-        // same table).
+        // Action tokens + positions: 1..=h after the latent token, 0..h without it.
         let x = grow(&mut s.a, rows * d);
         let hidden = grow(&mut s.e, self.hidden_len(rows));
         self.action.embed(blocks, rows, hidden, x, p);
         for (i, row) in x.chunks_exact_mut(d).enumerate() {
-            let p = i % h + 1;
+            let p = i % h + offset;
             row.iter_mut().zip(self.pos(p)).for_each(|(v, q)| *v += q);
         }
 
@@ -252,7 +218,7 @@ impl FastLewmWeights {
             let queries: &[usize] = if last { outputs } else { &all[..h] };
             let inner = b.inner();
             let normed = grow(&mut s.b, rows * d);
-            layer_norm(x, d, b.eps, normed);
+            double_norm(x, d, PLAIN_EPS, b.eps, normed);
             let qkv = grow(&mut s.c, rows * 3 * inner);
             match self.last_qkv_split.as_deref() {
                 Some((q, kv)) if last && w < h => {
@@ -327,7 +293,7 @@ impl FastLewmWeights {
                 Parallelism::None,
             );
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
-            layer_norm(x, d, b.eps, normed);
+            double_norm(x, d, PLAIN_EPS, b.eps, normed);
             // The next layer's first product (its keys/values when its queries are split off).
             let then = match (self.prefix.get(l + 1), self.last_qkv_split.as_deref()) {
                 (Some(_), Some((_, kv))) if l + 2 == self.prefix.len() && w < h => next_block(kv, 0, 0..d, p),
@@ -337,16 +303,10 @@ impl FastLewmWeights {
             gelu_mlp(normed, rows, &b.fc1, &b.fc2, hidden, hbuf, Mode::new(p).then(then));
             x.iter_mut().zip(hbuf.iter()).for_each(|(x, h)| *x += h);
         }
-        // Normed and SiLU'd: the only form the modulation heads read.
-        let pn = &self.prefix_norm;
-        layer_norm_affine(
-            &x[..rows * d],
-            d,
-            &pn.gamma,
-            &pn.beta,
-            pn.eps,
-            &mut prefixes[..rows * d],
-        );
-        silu_slice(&mut prefixes[..rows * d]);
+        // The final norm, then the output norm.
+        let normed = grow(&mut s.b, rows * d);
+        let (pn, on) = (&self.prefix_norm, &self.out_norm);
+        layer_norm_affine(&x[..rows * d], d, &pn.gamma, &pn.beta, pn.eps, normed);
+        layer_norm_affine(normed, d, &on.gamma, &on.beta, on.eps, &mut prefixes[..rows * d]);
     }
 }

@@ -72,6 +72,23 @@ fn layer_norm_body(x: &[f32], d: usize, eps: f32, out: &mut [f32]) {
 }
 
 dispatched!(
+    /// `LN(LN(x, inner), outer)` per row of width `d`, neither with affine, in one pass. The inner
+    /// norm's output has mean 0 and variance `var / (var + inner)`, so the outer one only
+    /// rescales it (the release's prefix blocks normalise twice before each branch).
+    double_norm, double_norm_wide, double_norm_body, (x: &[f32], d: usize, inner: f32, outer: f32, out: &mut [f32])
+);
+
+#[inline(always)]
+fn double_norm_body(x: &[f32], d: usize, inner: f32, outer: f32, out: &mut [f32]) {
+    for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+        let (mean, var) = mean_var(row);
+        let first = 1.0 / (var + inner).sqrt();
+        let inv = first / (var * first * first + outer).sqrt();
+        o.iter_mut().zip(row).for_each(|(o, v)| *o = (v - mean) * inv);
+    }
+}
+
+dispatched!(
     /// LayerNorm with affine: `out = norm(x) * gamma + beta`.
     layer_norm_affine, layer_norm_affine_wide, layer_norm_affine_body,
     (x: &[f32], d: usize, gamma: &[f32], beta: &[f32], eps: f32, out: &mut [f32])
@@ -116,6 +133,14 @@ mod tests {
             let m: f32 = row.iter().sum::<f32>() / 20.0;
             let v: f32 = row.iter().map(|a| (a - m) * (a - m)).sum::<f32>() / 20.0;
             assert!(m.abs() < 1e-6 && (v - 1.0).abs() < 1e-4);
+        }
+        // Twice: the second norm of a standardised row only removes the first epsilon's shrink.
+        let (mut once, mut twice, mut fused) = (vec![0f32; 40], vec![0f32; 40], vec![0f32; 40]);
+        layer_norm(&x, 20, 0.3, &mut once);
+        layer_norm(&once, 20, 0.2, &mut twice);
+        double_norm(&x, 20, 0.3, 0.2, &mut fused);
+        for (a, b) in twice.iter().zip(&fused) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
         let (shift, scale) = (vec![0.5f32; 20], vec![1.0f32; 20]);
         let mut z = vec![0f32; 20];

@@ -21,12 +21,17 @@ fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
     c.lewm.heads = 4;
     c.lewm.head_dim = 20;
     c.lewm.mlp_dim = 128;
-    c.fast.state_hidden = 64;
+    c.fast.token_dim = 16;
+    c.fast.token_hidden = 64;
+    c.fast.latent_hidden = 64;
     c.fast.prefix_depth = 2;
     c.fast.prefix_heads = 4;
+    c.fast.prefix_head_dim = 16;
     c.fast.prefix_mlp_dim = 96;
+    c.fast.fusion_hidden = 80;
     c.fast.predictor_depth = 2;
-    c.fast.modulation_hidden = 80;
+    c.fast.value_heads = 2;
+    c.fast.value_head_dim = 40;
     c.fast.predictor_mlp_dim = 128;
     c.with_variant(variant).unwrap()
 }

@@ -139,10 +139,6 @@ pub fn model_config_from_lewm(config: &Value, frameskip: usize) -> Result<ModelC
         hidden: mlp_scale * d,
     };
     c.lewm = lewm;
-    // The Fast-LeWM part is unused by a LeWM model; keep it valid for any D.
-    if !d.is_multiple_of(c.fast.prefix_heads) {
-        c.fast.prefix_heads = 1;
-    }
     c.validate().map_err(|e| e.to_string())?;
     Ok(c)
 }

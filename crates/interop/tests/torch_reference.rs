@@ -68,12 +68,17 @@ fn small_config(kind: ModelKind, variant: Variant) -> ModelConfig {
     c.lewm.heads = 2;
     c.lewm.head_dim = 16;
     c.lewm.mlp_dim = 48;
-    c.fast.state_hidden = 48;
+    c.fast.token_dim = 8;
+    c.fast.token_hidden = 32;
+    c.fast.latent_hidden = 48;
     c.fast.prefix_depth = 2;
     c.fast.prefix_heads = 2;
+    c.fast.prefix_head_dim = 16;
     c.fast.prefix_mlp_dim = 48;
+    c.fast.fusion_hidden = 40;
     c.fast.predictor_depth = 2;
-    c.fast.modulation_hidden = 40;
+    c.fast.value_heads = 2;
+    c.fast.value_head_dim = 24;
     c.fast.predictor_mlp_dim = 48;
     c.with_variant(variant).unwrap()
 }

@@ -123,16 +123,57 @@ pub struct LewmConfig {
     pub mlp_dim: usize,
 }
 
-/// Fast-LeWM prefix encoder and parallel predictor sizes (docs/model.md §2.4).
+/// Fast-LeWM sizes, as the authors' release builds them (docs/model.md §2.4): the action-prefix
+/// encoder (action tokens, latent token, causal transformer) and the pointwise predictor.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FastLewmConfig {
-    pub state_hidden: usize,
+    /// Action tokens: Linear(5A -> token_dim) -> Linear(token_dim -> token_hidden) -> SiLU ->
+    /// Linear(token_hidden -> D) (the release's `token_proj` and `embed`).
+    pub token_dim: usize,
+    pub token_hidden: usize,
+    /// The latent token: Linear(D -> latent_hidden) -> GELU -> Linear(latent_hidden -> D) of z_t.
+    pub latent_hidden: usize,
     pub prefix_depth: usize,
     pub prefix_heads: usize,
+    pub prefix_head_dim: usize,
     pub prefix_mlp_dim: usize,
+    /// Hidden width of the fusion MLP over `[z, p, z * p]`.
+    pub fusion_hidden: usize,
     pub predictor_depth: usize,
-    pub modulation_hidden: usize,
+    /// The value-only projection: Linear(D -> value_heads * value_head_dim, no bias) -> Linear(.. -> D).
+    pub value_heads: usize,
+    pub value_head_dim: usize,
     pub predictor_mlp_dim: usize,
+}
+
+impl FastLewmConfig {
+    /// The release's `config/train/Fast-lewm.yaml`.
+    pub fn paper() -> Self {
+        Self {
+            token_dim: 32,
+            token_hidden: 768,
+            latent_hidden: 768,
+            prefix_depth: 3,
+            prefix_heads: 6,
+            prefix_head_dim: 32,
+            prefix_mlp_dim: 768,
+            fusion_hidden: 768,
+            predictor_depth: 6,
+            value_heads: 16,
+            value_head_dim: 64,
+            predictor_mlp_dim: 2048,
+        }
+    }
+
+    /// Width of the value projection's inner layer.
+    pub fn value_inner(&self) -> usize {
+        self.value_heads * self.value_head_dim
+    }
+
+    /// Width of the prefix encoder's attention: heads x head dim.
+    pub fn prefix_inner(&self) -> usize {
+        self.prefix_heads * self.prefix_head_dim
+    }
 }
 
 /// Everything needed to build a world model and to cut training clips for it.
@@ -175,15 +216,7 @@ impl ModelConfig {
             head_dim: 64,
             mlp_dim: 2048,
         };
-        let paper_fast = FastLewmConfig {
-            state_hidden: 768,
-            prefix_depth: 3,
-            prefix_heads: 6,
-            prefix_mlp_dim: 768,
-            predictor_depth: 6,
-            modulation_hidden: 768,
-            predictor_mlp_dim: 2048,
-        };
+        let paper_fast = FastLewmConfig::paper();
         let vit = |image_size, patch_size, width, depth, heads| EncoderConfig {
             image_size,
             patch_size,
@@ -209,14 +242,17 @@ impl ModelConfig {
                     head_dim: 32,
                     mlp_dim: 512,
                 },
+                // Half the release's hidden widths and depths, its head shapes kept.
                 FastLewmConfig {
-                    state_hidden: 384,
+                    token_hidden: 384,
+                    latent_hidden: 384,
                     prefix_depth: 2,
-                    prefix_heads: 6,
                     prefix_mlp_dim: 384,
+                    fusion_hidden: 384,
                     predictor_depth: 2,
-                    modulation_hidden: 192,
+                    value_heads: 4,
                     predictor_mlp_dim: 512,
+                    ..FastLewmConfig::paper()
                 },
             ),
             other => {
@@ -294,11 +330,8 @@ impl ModelConfig {
             ));
         }
         let f = &self.fast;
-        if f.prefix_heads == 0 || !self.latent_dim.is_multiple_of(f.prefix_heads) {
-            return bad(format!(
-                "latent_dim {} is not divisible by fast.prefix_heads {}",
-                self.latent_dim, f.prefix_heads
-            ));
+        if f.prefix_inner() == 0 || f.value_inner() == 0 {
+            return bad("fast: prefix and value heads and head widths must be positive".into());
         }
         if !self.latent_dim.is_multiple_of(2) {
             return bad("latent_dim must be even (sinusoidal positions)".into());

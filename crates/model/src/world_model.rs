@@ -154,15 +154,14 @@ impl WorldModel {
             ))
         };
         match &self.dynamics {
-            Dynamics::FastLewm(m) if self.config.variant != Variant::LongAction => {
+            Dynamics::FastLewm(m) => {
                 let [b, d] = z_t.dims();
                 if d != self.config.latent_dim || action_blocks.dims()[0] != b {
                     return self.predict(z_t, action_blocks);
                 }
                 let blocks = self.model_blocks(action_blocks)?;
                 picks(blocks.dims()[1])?;
-                let prefixes = m.prefixes_at(z_t.clone(), blocks, Some(outputs));
-                Ok(m.predictor.forward(z_t, prefixes))
+                Ok(m.predict_at(z_t, blocks, Some(outputs)))
             }
             _ => {
                 let all = self.predict(z_t, action_blocks)?;
@@ -190,10 +189,23 @@ impl WorldModel {
         let dims = frames.dims();
         self.check_frames(&dims)?;
         let [b, t, h, w, c] = dims;
+        // Terminal-only Fast-LeWM encodes the clip's two ends alone, as the release does: its
+        // SIGReg then sees those two frames.
+        let frames = match (self.config.kind, self.config.variant) {
+            (ModelKind::FastLewm, Variant::TerminalOnly) if t > 2 => {
+                Tensor::cat(vec![frames.clone().narrow(1, 0, 1), frames.narrow(1, t - 1, 1)], 1)
+            }
+            _ => frames,
+        };
+        let tf = frames.dims()[1];
         let latents = self
-            .encode(frames.reshape([b * t, h, w, c]))?
-            .reshape([b, t, self.config.latent_dim]);
-        let prediction = self.prediction_loss(latents.clone(), action_blocks)?;
+            .encode(frames.reshape([b * tf, h, w, c]))?
+            .reshape([b, tf, self.config.latent_dim]);
+        let prediction = if tf < t {
+            self.terminal_loss(latents.clone(), action_blocks.narrow(1, 0, t - 1))?
+        } else {
+            self.prediction_loss(latents.clone(), action_blocks)?
+        };
         let sigreg = sigreg(latents.swap_dims(0, 1), projections);
         let total = prediction.clone() + sigreg.clone() * self.config.sigreg_lambda;
         Ok(LossOutput {
@@ -201,6 +213,19 @@ impl WorldModel {
             prediction,
             sigreg,
         })
+    }
+
+    /// Terminal-only Fast-LeWM's prediction term from the clip's two end latents `[B, 2, D]` and
+    /// its `k` action blocks `[B, k, block_dim]`: the latent after the k-th prefix against the last.
+    fn terminal_loss(&self, ends: Tensor<3>, action_blocks: Tensor<3>) -> Result<Tensor<1>, ModelError> {
+        let Dynamics::FastLewm(m) = &self.dynamics else {
+            unreachable!("terminal-only is a Fast-LeWM variant");
+        };
+        let [b, _, d] = ends.dims();
+        let k = action_blocks.dims()[1];
+        let z_t = ends.clone().narrow(1, 0, 1).reshape([b, d]);
+        let pred = m.predict_at(z_t, action_blocks, Some(&[k - 1]));
+        Ok(mse(pred, ends.narrow(1, 1, 1)))
     }
 
     /// The prediction term for clip latents [B, T, D] (targets not detached) and action blocks
@@ -238,13 +263,18 @@ impl WorldModel {
                 mse(pred, latents.narrow(1, 1, n))
             }
             Dynamics::FastLewm(m) => {
-                let horizon = self.config.horizon.min(t - 1);
-                let z_t = latents.clone().narrow(1, 0, 1).reshape([b, d]);
-                let pred = m.forward(z_t, action_blocks.narrow(1, 0, horizon));
-                let target = latents.narrow(1, 1, horizon);
+                // From emb[0] (history 1), the first k = min(H, T - 1) prefixes predict emb[1..=k].
+                let k = self.config.horizon.min(t - 1);
                 match self.config.variant {
-                    Variant::TerminalOnly => mse(pred.narrow(1, horizon - 1, 1), target.narrow(1, horizon - 1, 1)),
-                    _ => mse(pred, target),
+                    Variant::TerminalOnly => {
+                        let ends = Tensor::cat(vec![latents.clone().narrow(1, 0, 1), latents.narrow(1, k, 1)], 1);
+                        self.terminal_loss(ends, action_blocks.narrow(1, 0, k))?
+                    }
+                    _ => {
+                        let z_t = latents.clone().narrow(1, 0, 1).reshape([b, d]);
+                        let pred = m.forward(z_t, action_blocks.narrow(1, 0, k));
+                        mse(pred, latents.narrow(1, 1, k))
+                    }
                 }
             }
         })
@@ -263,12 +293,9 @@ impl WorldModel {
                 parts.push(("pred_proj".into(), count_trainable(&m.pred_proj)));
             }
             Dynamics::FastLewm(m) => {
-                if let Some(s) = &m.state_token {
-                    parts.push(("state_token".into(), count_trainable(s)));
-                }
-                parts.push(("action_encoder".into(), count_trainable(&m.action_encoder)));
                 parts.push(("prefix_encoder".into(), count_trainable(&m.prefix_encoder)));
                 parts.push(("predictor".into(), count_trainable(&m.predictor)));
+                parts.push(("pred_proj".into(), count_trainable(&m.pred_proj)));
             }
         }
         ParameterCounts::from_parts(parts)

@@ -30,12 +30,17 @@ fn micro(kind: ModelKind, variant: Variant) -> ModelConfig {
     c.lewm.heads = 2;
     c.lewm.head_dim = 8;
     c.lewm.mlp_dim = 48;
-    c.fast.state_hidden = 24;
+    c.fast.token_dim = 8;
+    c.fast.token_hidden = 24;
+    c.fast.latent_hidden = 24;
     c.fast.prefix_depth = 2;
     c.fast.prefix_heads = 4;
+    c.fast.prefix_head_dim = 8;
     c.fast.prefix_mlp_dim = 48;
+    c.fast.fusion_hidden = 40;
     c.fast.predictor_depth = 2;
-    c.fast.modulation_hidden = 24;
+    c.fast.value_heads = 2;
+    c.fast.value_head_dim = 12;
     c.fast.predictor_mlp_dim = 48;
     c.validate().unwrap();
     c
@@ -83,20 +88,22 @@ fn lewm_paper_parameter_count_is_exact() {
 }
 
 #[test]
-fn fast_lewm_paper_parameter_count() {
-    // Derived by hand from docs/model.md §2.4 (see PRESETS.md for the arithmetic).
+fn fast_lewm_paper_parameter_count_equals_the_release() {
+    // The release's 17,913,184 at A = 2, part by part (docs/model.md §2.4 has the arithmetic).
     let dev = Device::flex();
     let c = ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap();
     let counts = WorldModel::new(&c, &dev).unwrap().parameter_counts();
-    assert_eq!(counts.get("state_token"), Some(295_872));
-    assert_eq!(counts.get("action_encoder"), Some(156_206));
-    assert_eq!(counts.get("prefix_encoder"), Some(1_334_976));
-    assert_eq!(counts.get("predictor"), Some(8_279_040));
-    assert_eq!(counts.total, 16_360_238, "\n{counts}");
-    let no_state = c.with_variant(Variant::NoStateToken).unwrap();
-    let counts = WorldModel::new(&no_state, &dev).unwrap().parameter_counts();
-    assert_eq!(counts.get("state_token"), None);
-    assert_eq!(counts.total, 16_360_238 - 295_872);
+    assert_eq!(counts.get("encoder"), Some(5_501_376));
+    assert_eq!(counts.get("projector"), Some(792_768));
+    assert_eq!(counts.get("prefix_encoder"), Some(1_802_848));
+    assert_eq!(counts.get("predictor"), Some(9_023_424));
+    assert_eq!(counts.get("pred_proj"), Some(792_768));
+    assert_eq!(counts.total, 17_913_184, "\n{counts}");
+    // No latent token: its MLP, Linear(192, 768) + Linear(768, 192), is gone.
+    let no_latent = c.with_variant(Variant::NoStateToken).unwrap();
+    let counts = WorldModel::new(&no_latent, &dev).unwrap().parameter_counts();
+    assert_eq!(counts.get("prefix_encoder"), Some(1_802_848 - 295_872));
+    assert_eq!(counts.total, 17_913_184 - 295_872);
 }
 
 /// Paths of parameters whose gradient is missing or zero.
@@ -127,7 +134,7 @@ fn every_parameter_gets_a_gradient_once_the_gates_open() {
         );
         assert!(
             dead.iter()
-                .all(|p| p.starts_with("dynamics.") && !p.contains("adaln") && !p.contains("mod_fc2")),
+                .all(|p| p.starts_with("dynamics.") && !["adaln", "modulation", "fusion_fc2"].iter().any(|g| p.contains(g))),
             "{:?}: unexpected dead parameters at init: {dead:?}",
             c.variant
         );
