@@ -27,11 +27,17 @@ pub fn split_episodes(episodes: usize, val_fraction: f64, seed: u64) -> (Vec<usi
     (ids, val)
 }
 
-/// Every valid clip `(episode, start)` of a set of episodes: `start + num_steps * frameskip
-/// <= len`, so all frames and all action blocks of the clip exist.
+/// Every valid clip `(episode, start)` of a set of episodes and its length in frames.
+/// Fixed-length ([`ClipIndex::new`]): `num_steps` frames each, `start + num_steps * frameskip
+/// <= len`, so all frames and all action blocks of the clip exist. Max-adaptive
+/// ([`ClipIndex::max_adaptive`]): every start gets the longest clip that fits, as the
+/// Fast-LeWM release samples them.
 #[derive(Debug, Clone)]
 pub struct ClipIndex {
     pub clips: Vec<(u32, u32)>,
+    /// Frames of each clip (parallel to `clips`).
+    pub steps: Vec<u8>,
+    /// The longest clip's frames.
     pub num_steps: usize,
     pub frameskip: usize,
 }
@@ -62,10 +68,47 @@ impl ClipIndex {
             }
         }
         ClipIndex {
+            steps: vec![num_steps as u8; clips.len()],
             clips,
             num_steps,
             frameskip,
         }
+    }
+
+    /// The release's "max_adaptive" clips: every start with at least `min_steps` frames after
+    /// it, each with as many frames as fit, up to `max_steps`. A clip of `t` frames needs its
+    /// rows `start ..= start + (t - 1) * frameskip` (the release's rule); its last action block,
+    /// which no loss reads, is zero where it runs past the episode.
+    pub fn max_adaptive(
+        ds: &Dataset,
+        episodes: &[usize],
+        min_steps: usize,
+        max_steps: usize,
+        frameskip: usize,
+    ) -> Self {
+        assert!(1 <= min_steps && min_steps <= max_steps && max_steps <= u8::MAX as usize && frameskip >= 1);
+        let (mut clips, mut steps) = (Vec::new(), Vec::new());
+        for &e in episodes {
+            let len = ds.ep_len()[e] as usize;
+            for start in 0..len {
+                let fit = (len - start - 1) / frameskip + 1;
+                if fit >= min_steps {
+                    clips.push((e as u32, start as u32));
+                    steps.push(fit.min(max_steps) as u8);
+                }
+            }
+        }
+        ClipIndex {
+            clips,
+            steps,
+            num_steps: max_steps,
+            frameskip,
+        }
+    }
+
+    /// Whether every clip has the same length.
+    pub fn fixed(&self) -> bool {
+        self.steps.iter().all(|&t| t as usize == self.num_steps)
     }
 
     pub fn len(&self) -> usize {
@@ -76,22 +119,32 @@ impl ClipIndex {
         self.clips.is_empty()
     }
 
-    /// Gathers the clips at `which` (indices into `clips`).
+    /// Gathers the clips at `which` (indices into `clips`, all of one length).
     pub fn load(&self, ds: &Dataset, stats: &ActionStats, which: &[usize]) -> ClipBatch {
-        let (t, fs, a) = (self.num_steps, self.frameskip, ds.action_dim());
+        let t = which.first().map_or(self.num_steps, |&i| self.steps[i] as usize);
+        assert!(
+            which.iter().all(|&i| self.steps[i] as usize == t),
+            "a clip batch mixes clip lengths"
+        );
+        let (fs, a) = (self.frameskip, ds.action_dim());
         let fb = ds.frame_bytes();
         let mut frames = Vec::with_capacity(which.len() * t * fb);
         let mut actions = Vec::with_capacity(which.len() * t * fs * a);
         for &i in which {
             let (e, start) = self.clips[i];
-            let row0 = ds.ep_offset()[e as usize] as usize + start as usize;
+            let first = ds.ep_offset()[e as usize] as usize;
+            let (row0, end) = (first + start as usize, first + ds.ep_len()[e as usize] as usize);
             for k in 0..t {
                 frames.extend_from_slice(ds.frame(row0 + k * fs));
             }
             for r in row0..row0 + t * fs {
                 let n = actions.len();
-                actions.extend_from_slice(ds.action(r));
-                stats.normalise(&mut actions[n..]);
+                if r < end {
+                    actions.extend_from_slice(ds.action(r));
+                    stats.normalise(&mut actions[n..]);
+                } else {
+                    actions.resize(n + a, 0.0);
+                }
             }
         }
         ClipBatch {
@@ -106,13 +159,15 @@ impl ClipIndex {
 }
 
 /// Seeded, epoch-wise shuffled batches. The order is a pure function of (seed, step), so a
-/// resumed run sees exactly the batches an uninterrupted one would have seen.
+/// resumed run sees exactly the batches an uninterrupted one would have seen. A max-adaptive
+/// index is batched as the release's sampler does it: one clip length per batch, each
+/// length's clips shuffled and cut into full batches, the batches in shuffled order.
 #[derive(Debug, Clone)]
 pub struct ClipSampler {
     pub index: ClipIndex,
     pub batch_size: usize,
     seed: u64,
-    cached: Option<(u64, Vec<usize>)>,
+    cached: Option<(u64, Vec<Vec<usize>>)>,
 }
 
 impl ClipSampler {
@@ -126,14 +181,55 @@ impl ClipSampler {
         }
     }
 
-    /// Full batches per epoch (the ragged tail is dropped; at least one batch when any clip
+    /// Clip indices by length, ascending.
+    fn buckets(&self) -> Vec<Vec<usize>> {
+        let mut buckets = vec![Vec::new(); self.index.num_steps + 1];
+        for (i, &t) in self.index.steps.iter().enumerate() {
+            buckets[t as usize].push(i);
+        }
+        buckets.retain(|b| !b.is_empty());
+        buckets
+    }
+
+    /// Full batches per epoch (ragged tails are dropped; at least one batch when any clip
     /// exists, smaller than `batch_size` if the index is tiny).
     pub fn batches_per_epoch(&self) -> usize {
         if self.index.is_empty() {
-            0
-        } else {
-            (self.index.len() / self.batch_size).max(1)
+            return 0;
         }
+        if self.index.fixed() {
+            return (self.index.len() / self.batch_size).max(1);
+        }
+        self.buckets()
+            .iter()
+            .map(|b| b.len() / self.batch_size)
+            .sum::<usize>()
+            .max(1)
+    }
+
+    /// Every batch of `epoch`, in order.
+    fn epoch(&self, epoch: u64) -> Vec<Vec<usize>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch);
+        let b = self.batch_size;
+        if self.index.fixed() {
+            let mut order: Vec<usize> = (0..self.index.len()).collect();
+            order.shuffle(&mut rng);
+            let b = b.min(order.len());
+            return order.chunks_exact(b).map(<[usize]>::to_vec).collect();
+        }
+        let mut buckets = self.buckets();
+        let mut batches = Vec::new();
+        for bucket in &mut buckets {
+            bucket.shuffle(&mut rng);
+            batches.extend(bucket.chunks_exact(b).map(<[usize]>::to_vec));
+        }
+        if batches.is_empty() {
+            // Every length holds fewer clips than a batch: one smaller batch of the most common.
+            let most = buckets.iter().max_by_key(|b| b.len()).expect("clips exist");
+            batches.push(most.clone());
+        }
+        batches.shuffle(&mut rng);
+        batches
     }
 
     /// Clip indices of global batch number `step`.
@@ -142,14 +238,9 @@ impl ClipSampler {
         assert!(per_epoch > 0, "no clips to sample from");
         let (epoch, pos) = (step / per_epoch, (step % per_epoch) as usize);
         if self.cached.as_ref().is_none_or(|(e, _)| *e != epoch) {
-            let mut order: Vec<usize> = (0..self.index.len()).collect();
-            let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch);
-            order.shuffle(&mut rng);
-            self.cached = Some((epoch, order));
+            self.cached = Some((epoch, self.epoch(epoch)));
         }
-        let order = &self.cached.as_ref().expect("cached order").1;
-        let b = self.batch_size.min(order.len());
-        order[pos * b..(pos + 1) * b].to_vec()
+        self.cached.as_ref().expect("cached batches").1[pos].clone()
     }
 
     pub fn batch(&mut self, ds: &Dataset, stats: &ActionStats, step: u64) -> ClipBatch {

@@ -256,6 +256,52 @@ fn sampler_is_seeded_epoch_wise_and_a_pure_function_of_the_step() {
 }
 
 #[test]
+fn max_adaptive_clips_take_the_longest_fit_and_batch_one_length_at_a_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&build(tmp.path(), &[30, 12, 40])).unwrap();
+    // A start fits t frames when start + 5 (t - 1) < len (the release's rule), t in 2..=6.
+    let idx = ClipIndex::max_adaptive(&ds, &[0, 1, 2], 2, 6, FRAMESKIP);
+    let steps = |e: u32, start: u32| {
+        let i = idx.clips.iter().position(|&c| c == (e, start)).unwrap();
+        idx.steps[i]
+    };
+    assert_eq!((steps(0, 0), steps(0, 4), steps(0, 5), steps(0, 24)), (6, 6, 5, 2));
+    assert!(!idx.clips.contains(&(0, 25)), "row 25 + 5 is past episode 0");
+    assert_eq!((steps(1, 0), steps(1, 6)), (3, 2));
+    assert_eq!(idx.clips.iter().filter(|c| c.0 == 1).count(), 7);
+    assert_eq!(idx.num_steps, 6);
+    assert!(!idx.fixed());
+    // The last action block may run past the episode: zeros there.
+    let stats = ds.action_stats().unwrap();
+    let last = idx.clips.iter().position(|&c| c == (0, 24)).unwrap();
+    let b = idx.load(&ds, &stats, &[last]);
+    assert_eq!(b.steps, 2);
+    assert_eq!(b.frames[S * S * 3], 29, "second frame is row 24 + 5");
+    assert!(b.actions[10..].iter().all(|v| *v == 0.0) && b.actions[..8].iter().any(|v| *v != 0.0));
+    // Batches: one length each, full ones only, every epoch a reshuffle of the same set.
+    let mut sampler = ClipSampler::new(idx.clone(), 3, 9);
+    let per_epoch = sampler.batches_per_epoch();
+    let by_len = |t: u8| idx.steps.iter().filter(|&&s| s == t).count() / 3;
+    assert_eq!(per_epoch, (2..=6).map(by_len).sum::<usize>());
+    let mut seen = Vec::new();
+    for step in 0..per_epoch as u64 {
+        let which = sampler.batch_indices(step);
+        assert_eq!(which.len(), 3);
+        assert!(which.iter().all(|&i| idx.steps[i] == idx.steps[which[0]]), "{which:?}");
+        seen.extend(which);
+    }
+    let n = seen.len();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), n, "a clip twice in one epoch");
+    let mut again = ClipSampler::new(idx, 3, 9);
+    assert_eq!(
+        again.batch_indices(per_epoch as u64 + 2),
+        sampler.batch_indices(per_epoch as u64 + 2)
+    );
+}
+
+#[test]
 fn split_is_by_episode_disjoint_and_seeded() {
     let (train, val) = split_episodes(100, 0.1, 1);
     assert_eq!((train.len(), val.len()), (90, 10));

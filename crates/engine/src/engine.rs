@@ -29,6 +29,8 @@ const PREFIX_CHUNK: usize = 48;
 /// is above any share of the planner's 300 candidates, so a share is one chunk.
 const LEWM_CHUNK: usize = 256;
 
+/// One per engine and never moved in a loop, so the variants' size difference does not matter.
+#[allow(clippy::large_enum_variant)]
 enum DynamicsWeights {
     Lewm(LewmWeights),
     FastLewm(FastLewmWeights),

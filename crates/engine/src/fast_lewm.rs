@@ -75,7 +75,9 @@ impl FastLewmWeights {
             .blocks
             .iter()
             .enumerate()
-            .map(|(i, b)| PreNormBlock::from_prefix_block(&format!("prefix.blocks.{i}"), b, c.fast.prefix_heads, PREFIX_EPS))
+            .map(|(i, b)| {
+                PreNormBlock::from_prefix_block(&format!("prefix.blocks.{i}"), b, c.fast.prefix_heads, PREFIX_EPS)
+            })
             .collect::<Result<_, _>>()?;
         let predictor = PredictorWeights::new(m)?;
         let widest = prefix

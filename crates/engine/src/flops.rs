@@ -92,8 +92,7 @@ fn counted(c: &ModelConfig, candidates: usize, nblocks: usize, predictor_rows: O
             };
             let depth = f.prefix_depth.saturating_sub(1) as f64;
             let prefix_exec = depth * (layer(m) + attn(latent, m)) + last_layer(latent, m, false);
-            let prefix_ref =
-                depth * (layer(m + latent) + attn(0, m + latent)) + last_layer(0, m + latent, true);
+            let prefix_ref = depth * (layer(m + latent) + attn(0, m + latent)) + last_layer(0, m + latent, true);
             let latent_ref = latent as f64 * (mm(1, f.latent_hidden, d) + mm(1, d, f.latent_hidden));
             (
                 act_exec + prefix_exec + predictor_exec(rows),
@@ -146,7 +145,10 @@ mod tests {
         // 2*192*2048, pred_proj 2*192*2048.
         let c = ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap();
         let f = dynamics_flops(&c, 1, 5);
-        let row = 2.0 * (2.0 * 192.0 * 768.0 + 6.0 * (192.0 * 1152.0 + 192.0 * 192.0 + 2.0 * 192.0 * 2048.0) + 2.0 * 192.0 * 2048.0);
+        let row = 2.0
+            * (2.0 * 192.0 * 768.0
+                + 6.0 * (192.0 * 1152.0 + 192.0 * 192.0 + 2.0 * 192.0 * 2048.0)
+                + 2.0 * 192.0 * 2048.0);
         let action = 5.0 * 2.0 * (10.0 * 768.0 + 768.0 * 192.0);
         let prefix_layer = 5.0 * 2.0 * (192.0 * 576.0 + 192.0 * 192.0 + 2.0 * 192.0 * 768.0);
         let attn = 4.0 * 192.0 * (2.0 + 3.0 + 4.0 + 5.0 + 6.0);

@@ -60,8 +60,11 @@ impl PredictorWeights {
                 Ok(PointwiseBlockWeights {
                     modulation: Dense::from_linear(&name, &b.modulation)?,
                     value: to_v.then(&Dense::from_linear(&name, &b.to_out)?),
-                    fc1: Dense::from_linear(&name, &b.mlp.fc1)?
-                        .after_affine(&Affine::from_layer_norm(&name, &b.mlp_norm, eps)?),
+                    fc1: Dense::from_linear(&name, &b.mlp.fc1)?.after_affine(&Affine::from_layer_norm(
+                        &name,
+                        &b.mlp_norm,
+                        eps,
+                    )?),
                     fc2: Dense::from_linear(&name, &b.mlp.fc2)?,
                 })
             })
@@ -181,14 +184,23 @@ pub fn run(
                 linear(Lhs::new(p, n, d), &a.m, Out::new(h, f), mode, Parallelism::None);
                 a.finish(p, h, &w.fusion_fc1.b);
                 let then = next_block(&w.blocks[0].modulation, 0, 0..d, precision);
-                linear(Lhs::new(h, n, f), &w.fusion_fc2, Out::new(y, d), mode.then(then), Parallelism::None);
+                linear(
+                    Lhs::new(h, n, f),
+                    &w.fusion_fc2,
+                    Out::new(y, d),
+                    mode.then(then),
+                    Parallelism::None,
+                );
             }
             None => {
                 let u = grow(&mut s.c, n * 3 * d);
                 for ((ur, zr), pr) in u.chunks_exact_mut(3 * d).zip(zt.chunks_exact(d)).zip(p.chunks_exact(d)) {
                     ur[..d].copy_from_slice(zr);
                     ur[d..2 * d].copy_from_slice(pr);
-                    ur[2 * d..].iter_mut().zip(zr.iter().zip(pr)).for_each(|(o, (a, b))| *o = a * b);
+                    ur[2 * d..]
+                        .iter_mut()
+                        .zip(zr.iter().zip(pr))
+                        .for_each(|(o, (a, b))| *o = a * b);
                 }
                 let normed = grow(&mut s.g, n * 3 * d);
                 layer_norm(u, 3 * d, NORM_EPS, normed);
@@ -196,7 +208,9 @@ pub fn run(
             }
         }
         let xt = &mut x[start * d..(start + n) * d];
-        xt.iter_mut().zip(zt.iter().zip(y.iter())).for_each(|(x, (z, y))| *x = z + y);
+        xt.iter_mut()
+            .zip(zt.iter().zip(y.iter()))
+            .for_each(|(x, (z, y))| *x = z + y);
     }
     // SiLU(p): every block's modulation reads it.
     let sp = grow(&mut s.b, rows * d);
@@ -209,7 +223,13 @@ pub fn run(
             let m = grow(&mut s.d, n * width);
             let then = next_block(&b.value, 0, 0..d, precision);
             let spt = Lhs::new(&sp[start * d..(start + n) * d], n, d);
-            linear(spt, &b.modulation, Out::new(m, width), mode.then(then), Parallelism::None);
+            linear(
+                spt,
+                &b.modulation,
+                Out::new(m, width),
+                mode.then(then),
+                Parallelism::None,
+            );
             let xt = &mut x[start * d..(start + n) * d];
             let (u, v) = (grow(&mut s.g, n * d), grow(&mut s.h, n * d));
             // Value branch: x += gate_v * value(LN(modulate(LN(x), shift_v, scale_v))).
@@ -219,7 +239,13 @@ pub fn run(
             layer_norm(u, d, NORM_EPS, v);
             let y = grow(&mut s.f, n * d);
             let then = next_block(&b.fc1, 0, 0..d, precision);
-            linear(Lhs::new(v, n, d), &b.value, Out::new(y, d), mode.then(then), Parallelism::None);
+            linear(
+                Lhs::new(v, n, d),
+                &b.value,
+                Out::new(y, d),
+                mode.then(then),
+                Parallelism::None,
+            );
             for ((xi, mi), yi) in xt.chunks_exact_mut(d).zip(m.chunks_exact(width)).zip(y.chunks_exact(d)) {
                 let gate = &mi[2 * d..3 * d];
                 xi.iter_mut().zip(gate).zip(yi).for_each(|((x, g), y)| *x += g * y);
@@ -248,6 +274,14 @@ pub fn run(
         layer_norm(&x[start * d..(start + n) * d], d, NORM_EPS, v);
         let hidden = grow(&mut s.e, hidden_len);
         let p = &w.pred_proj;
-        gelu_mlp(v, n, &p.fc1, &p.fc2, hidden, &mut out[start * d..(start + n) * d], mode.then(Then::NONE));
+        gelu_mlp(
+            v,
+            n,
+            &p.fc1,
+            &p.fc2,
+            hidden,
+            &mut out[start * d..(start + n) * d],
+            mode.then(Then::NONE),
+        );
     }
 }

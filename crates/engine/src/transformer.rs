@@ -2,8 +2,8 @@
 //! `x += Attn(LN1 x)`, `x += MLP(LN2 x)`, with each LayerNorm's affine folded into the linear
 //! that reads it, so the forward only standardises rows.
 
-use fastlewm_model::fast_lewm::PrefixBlock;
 use burn::nn::LayerNorm;
+use fastlewm_model::fast_lewm::PrefixBlock;
 use fastlewm_model::layers::{Mlp, SelfAttention, TransformerBlock};
 
 use crate::error::EngineError;

@@ -115,7 +115,18 @@ fn check_parity(dir: &Path) -> [f32; 4] {
     let engine_roll = engine.predict(&latents[..d], cands.as_f32(), b, h).unwrap();
     let engine_roll_diff = max_abs(&engine_roll, want_rollout.as_f32());
     let mut timer = DynamicsTimer::default();
-    let engine_costs = plan_costs(&mut engine, &latents[..d], goal, cands.as_f32(), b, h, 0.0, &mut timer).unwrap();
+    let engine_costs = plan_costs(
+        &mut engine,
+        &latents[..d],
+        goal,
+        cands.as_f32(),
+        b,
+        h,
+        0.0,
+        &[],
+        &mut timer,
+    )
+    .unwrap();
     let burn_costs: Vec<f32> = (0..b)
         .map(|i| fastlewm_plan::cost::sq_dist(&rollout[(i * h + h - 1) * d..(i * h + h) * d], goal))
         .collect();

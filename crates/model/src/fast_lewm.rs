@@ -16,7 +16,9 @@ use burn::tensor::activation::{gelu, silu};
 
 use crate::action::ActionEmbedder;
 use crate::config::{ADALN_EPS, ActionEmbedderConfig, ModelConfig, NORM_EPS, Variant};
-use crate::layers::{AttentionShape, Mlp, SelfAttention, layer_norm_plain, modulate, sinusoidal_positions, zero_linear};
+use crate::layers::{
+    AttentionShape, Mlp, SelfAttention, layer_norm_plain, modulate, sinusoidal_positions, zero_linear,
+};
 use crate::projector::Projector;
 
 /// The latent token: Linear(D, hidden) -> GELU -> Linear(hidden, D) of z_t (the release's
@@ -192,7 +194,9 @@ impl PointwiseBlock {
         let [shift_v, scale_v, gate_v, shift_m, scale_m, gate_m]: [Tensor<3>; 6] =
             m.try_into().expect("six modulation chunks");
         let h = modulate(layer_norm_plain(x.clone(), ADALN_EPS), shift_v, scale_v);
-        let v = self.dropout.forward(self.to_out.forward(self.to_v.forward(self.value_norm.forward(h))));
+        let v = self
+            .dropout
+            .forward(self.to_out.forward(self.to_v.forward(self.value_norm.forward(h))));
         let x = x + gate_v * v;
         let h = modulate(layer_norm_plain(x.clone(), ADALN_EPS), shift_m, scale_m);
         x + gate_m * self.mlp.forward(self.mlp_norm.forward(h))
@@ -291,7 +295,8 @@ mod tests {
 
     fn wake(mut m: FastLewmDynamics, dev: &Device) -> FastLewmDynamics {
         // Replace the zero-initialised heads so the predictor depends on the prefixes.
-        let noise = |w: &Param<Tensor<2>>| Param::from_tensor(Tensor::random(w.dims(), Distribution::Normal(0.0, 0.05), dev));
+        let noise =
+            |w: &Param<Tensor<2>>| Param::from_tensor(Tensor::random(w.dims(), Distribution::Normal(0.0, 0.05), dev));
         for block in &mut m.predictor.blocks {
             block.modulation.weight = noise(&block.modulation.weight);
         }

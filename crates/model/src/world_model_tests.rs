@@ -134,7 +134,8 @@ fn every_parameter_gets_a_gradient_once_the_gates_open() {
         );
         assert!(
             dead.iter()
-                .all(|p| p.starts_with("dynamics.") && !["adaln", "modulation", "fusion_fc2"].iter().any(|g| p.contains(g))),
+                .all(|p| p.starts_with("dynamics.")
+                    && !["adaln", "modulation", "fusion_fc2"].iter().any(|g| p.contains(g))),
             "{:?}: unexpected dead parameters at init: {dead:?}",
             c.variant
         );

@@ -67,6 +67,9 @@ pub struct EvalReport {
     pub model: String,
     pub variant: String,
     pub beta: f32,
+    /// Blocks per self-consistency hop (read only when beta is not 0).
+    #[serde(default)]
+    pub consistency_blocks: Vec<usize>,
     pub episodes: usize,
     pub successes: usize,
     pub success_rate: f64,
@@ -178,6 +181,7 @@ pub fn evaluate(
         model: names.0.to_string(),
         variant: names.1.to_string(),
         beta: planner.beta,
+        consistency_blocks: planner.hops.clone(),
         episodes: n,
         successes: records.iter().filter(|r| r.success).count(),
         success_rate: rate(|r| r.success),

@@ -11,7 +11,7 @@ use fastlewm_infer::PlanningModel;
 
 use crate::PlanError;
 use crate::cem::CemConfig;
-use crate::cost::{DynamicsTimer, plan_costs};
+use crate::cost::{DynamicsTimer, default_hops, plan_costs};
 use crate::optimiser::Optimiser;
 
 /// Accumulated planning time, split as in the paper's efficiency table.
@@ -38,6 +38,9 @@ pub struct Planner {
     pub optimiser: Arc<dyn Optimiser>,
     /// Self-consistency weight (0 = terminal cost only).
     pub beta: f32,
+    /// Blocks per self-consistency hop, adding up to the horizon (the release's
+    /// `action_num_blocks_per_step`; [`default_hops`]: `[2, H - 2]`).
+    pub hops: Vec<usize>,
     pub frameskip: usize,
     pub stats: ActionStats,
 }
@@ -46,6 +49,7 @@ impl Planner {
     /// LeWM's planner: CEM with `cem`.
     pub fn cem(cem: CemConfig, beta: f32, frameskip: usize, stats: ActionStats) -> Self {
         Planner {
+            hops: default_hops(cem.horizon),
             optimiser: Arc::new(cem),
             beta,
             frameskip,
@@ -87,7 +91,7 @@ impl Planner {
         let mut failure = None;
         let horizon = self.horizon();
         let result = self.optimiser.solve(block, seed, &mut |cands, n| match plan_costs(
-            model, &z0, goal, cands, n, horizon, self.beta, &mut timer,
+            model, &z0, goal, cands, n, horizon, self.beta, &self.hops, &mut timer,
         ) {
             Ok(c) => c,
             Err(e) => {

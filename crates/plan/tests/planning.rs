@@ -94,19 +94,28 @@ fn self_consistency_is_zero_for_a_consistent_model_and_positive_otherwise() {
         size: 64,
         bias: 0.0,
     };
-    let plain = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 0.0, &mut t).unwrap();
-    let sc = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 1.0, &mut t).unwrap();
+    let plain = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 0.0, &[2, 3], &mut t).unwrap();
+    let sc = plan_costs(&mut exact, &z0, &goal, &cands, 3, 5, 1.0, &[2, 3], &mut t).unwrap();
     assert_eq!(plain, sc);
     let mut drifting = ExactTwoRoom {
         stats,
         size: 64,
         bias: 0.5,
     };
-    let plain = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 0.0, &mut t).unwrap();
-    let sc = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &mut t).unwrap();
+    let plain = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 0.0, &[2, 3], &mut t).unwrap();
+    let sc = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &[2, 3], &mut t).unwrap();
     for (p, s) in plain.iter().zip(&sc) {
         // ztilde_H carries the bias twice, zhat_H once: the term is ||(0.5, 0.5)||^2 = 0.5.
         assert!((s - p - 0.5).abs() < 1e-3, "{s} vs {p}");
     }
     assert_eq!(t.calls, 6);
+    // Three hops: ztilde_H carries the bias three times, zhat_H once: ||(1, 1)||^2 = 2.
+    let hops = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &[1, 1, 3], &mut t).unwrap();
+    for (p, s) in plain.iter().zip(&hops) {
+        assert!((s - p - 2.0).abs() < 1e-3, "{s} vs {p}");
+    }
+    assert_eq!(t.calls, 9);
+    // Hops that do not add up to the horizon are an error, not a silent truncation.
+    let e = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &[2, 2], &mut t).unwrap_err();
+    assert!(e.to_string().contains("adding up to the horizon's 5 blocks"), "{e}");
 }

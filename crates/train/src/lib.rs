@@ -10,7 +10,7 @@ mod trainer;
 
 pub use clip::{clip_global_norm, global_norm};
 pub use error::TrainError;
-pub use run::{RunConfig, RunDir, TrainConfig};
+pub use run::{ClipLengths, RunConfig, RunDir, TrainConfig};
 pub use trainer::{
     Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,
     cpu_device, epoch_steps, optimizer, split_clips, train, train_step, validate,

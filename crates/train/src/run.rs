@@ -36,6 +36,32 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     /// Validation every this many steps (an epoch by default).
     pub val_every: u64,
+    /// How training clips are cut (runs written before this field: `full`).
+    #[serde(default)]
+    pub clip_lengths: ClipLengths,
+}
+
+/// Lengths of the training clips.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClipLengths {
+    /// Every clip has the model's `clip_frames` (LeWM's window; the paper text's Fast-LeWM).
+    #[default]
+    Full,
+    /// Every start gets the longest clip that fits, 2 ..= H + 1 frames, one length per batch:
+    /// the Fast-LeWM release's "max_adaptive" sampler (Fast-LeWM only).
+    MaxAdaptive,
+}
+
+impl std::str::FromStr for ClipLengths {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "full" => Ok(Self::Full),
+            "max-adaptive" => Ok(Self::MaxAdaptive),
+            other => Err(format!("unknown clip lengths `{other}` (known: full, max-adaptive)")),
+        }
+    }
 }
 
 impl TrainConfig {
@@ -52,7 +78,18 @@ impl TrainConfig {
             log_every: 10,
             checkpoint_every: 500,
             val_every: 0,
+            clip_lengths: ClipLengths::Full,
         }
+    }
+
+    /// The clip lengths each model's own recipe uses: max-adaptive for Fast-LeWM (the
+    /// release's `train.py`), LeWM's fixed window otherwise.
+    pub fn with_recipe_clips(mut self, model: &ModelConfig) -> Self {
+        self.clip_lengths = match model.kind {
+            fastlewm_model::ModelKind::FastLewm => ClipLengths::MaxAdaptive,
+            fastlewm_model::ModelKind::Lewm => ClipLengths::Full,
+        };
+        self
     }
 }
 

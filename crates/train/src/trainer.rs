@@ -9,11 +9,11 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 
 use fastlewm_data::{ActionStats, ClipBatch, ClipIndex, ClipSampler, Dataset, split_episodes};
-use fastlewm_model::{ModelConfig, ModelError, WorldModel};
+use fastlewm_model::{ModelConfig, ModelError, ModelKind, WorldModel};
 
 use crate::TrainError;
 use crate::clip::clip_global_norm;
-use crate::run::{RUN_FORMAT_VERSION, ResumeState, RunConfig, RunDir, TrainConfig, write_atomic};
+use crate::run::{ClipLengths, RUN_FORMAT_VERSION, ResumeState, RunConfig, RunDir, TrainConfig, write_atomic};
 use crate::schedule::learning_rate;
 
 /// What one logged training step reports.
@@ -299,21 +299,39 @@ fn open_metrics(path: &Path, keep_until: u64) -> Result<std::fs::File, TrainErro
 }
 
 /// The training and validation clips of `ds` for model `m`: episodes split by `val_fraction`
-/// and `seed`, then indexed into clips. The one place the split is made, so the trainer and
-/// anything that sizes a run (`train --epochs`) agree.
-pub fn split_clips(ds: &Dataset, m: &ModelConfig, val_fraction: f64, seed: u64) -> (ClipIndex, ClipIndex) {
+/// and `seed`, then indexed into clips (training clips as `lengths` says; validation clips
+/// always full length, as the release validates at its longest prefix). The one place the split
+/// is made, so the trainer and anything that sizes a run (`train --epochs`) agree.
+pub fn split_clips(
+    ds: &Dataset,
+    m: &ModelConfig,
+    val_fraction: f64,
+    seed: u64,
+    lengths: ClipLengths,
+) -> Result<(ClipIndex, ClipIndex), TrainError> {
     let (train_eps, val_eps) = split_episodes(ds.episodes(), val_fraction, seed);
-    (
-        ClipIndex::new(ds, &train_eps, m.clip_frames(), m.block_steps()),
-        ClipIndex::new(ds, &val_eps, m.clip_frames(), m.block_steps()),
-    )
+    let train = match lengths {
+        ClipLengths::Full => ClipIndex::new(ds, &train_eps, m.clip_frames(), m.block_steps()),
+        ClipLengths::MaxAdaptive if m.kind == ModelKind::FastLewm => {
+            ClipIndex::max_adaptive(ds, &train_eps, 2, m.clip_frames(), m.block_steps())
+        }
+        ClipLengths::MaxAdaptive => {
+            return Err(TrainError::Invalid(
+                "max-adaptive clip lengths apply to fast-lewm only".into(),
+            ));
+        }
+    };
+    Ok((train, ClipIndex::new(ds, &val_eps, m.clip_frames(), m.block_steps())))
 }
 
 /// Optimizer steps in `epochs` passes over the training clips at `batch` clips per step (at
 /// least one step per epoch).
-pub fn epoch_steps(ds: &Dataset, m: &ModelConfig, val_fraction: f64, seed: u64, batch: usize, epochs: u64) -> u64 {
-    let (train, _) = split_clips(ds, m, val_fraction, seed);
-    epochs * (train.len() / batch.max(1)).max(1) as u64
+pub fn epoch_steps(ds: &Dataset, m: &ModelConfig, t: &TrainConfig, epochs: u64) -> Result<u64, TrainError> {
+    let (train, _) = split_clips(ds, m, t.val_fraction, t.seed, t.clip_lengths)?;
+    Ok(epochs
+        * ClipSampler::new(train, t.batch_size.max(1), t.seed)
+            .batches_per_epoch()
+            .max(1) as u64)
 }
 
 /// Trains (or resumes) a run in `out` on `ds`.
@@ -323,7 +341,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
     let t = &cfg.train;
     let m = &cfg.model;
     let stats = &cfg.action_stats;
-    let (train_index, val_index) = split_clips(ds, m, t.val_fraction, t.seed);
+    let (train_index, val_index) = split_clips(ds, m, t.val_fraction, t.seed, t.clip_lengths)?;
     if train_index.is_empty() {
         return Err(TrainError::file(
             &ds.dir,

@@ -30,15 +30,17 @@ fn dataset(dir: &Path, episodes: usize, size: usize) -> PathBuf {
     out
 }
 
+/// The model's own recipe: Fast-LeWM trains on max-adaptive clips, LeWM on its fixed window.
 fn request(kind: ModelKind, steps: u64, batch: usize, lr: f64) -> TrainRequest {
-    let mut t = TrainConfig::paper_defaults(batch, steps, 5);
+    let model = ModelConfig::preset("tiny", kind, 2).unwrap();
+    let mut t = TrainConfig::paper_defaults(batch, steps, 5).with_recipe_clips(&model);
     t.lr = lr;
     t.log_every = 1;
     t.checkpoint_every = 1000;
     t.val_every = 1000;
     t.val_batches = 4;
     TrainRequest {
-        model: ModelConfig::preset("tiny", kind, 2).unwrap(),
+        model,
         train: t,
         resume: false,
         stop_after: None,
@@ -154,9 +156,10 @@ fn resume_continues_exactly() {
             assert_eq!(x.2, y.2, "training loss, uninterrupted vs resumed, step {}", x.0);
         } else {
             // Validation runs in eval mode on BatchNorm running statistics, which burn keeps
-            // per thread and merges lazily; a reloaded model merges them at another moment.
+            // per thread and merges lazily; a reloaded model merges them at another moment
+            // (Fast-LeWM has two BatchNorms on the way: the projector's and pred_proj's).
             assert!(
-                (x.2 - y.2).abs() < 0.01 * x.2.abs(),
+                (x.2 - y.2).abs() < 0.03 * x.2.abs(),
                 "validation loss {} vs {}",
                 x.2,
                 y.2

@@ -16,9 +16,14 @@ pub struct Args {
     pub data: PathBuf,
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
-    /// Self-consistency weight (the paper uses 1 for "+ self-consistency").
+    /// Self-consistency weight (the paper uses 1 for "+ self-consistency"; the release's eval
+    /// configs 0).
     #[arg(long, default_value_t = 0.0)]
     pub beta: f32,
+    /// Blocks per self-consistency hop, adding up to the horizon (the release's
+    /// `action_num_blocks_per_step`; default 2 and the rest).
+    #[arg(long, value_delimiter = ',')]
+    pub consistency_blocks: Vec<usize>,
     /// Seed of the start-row draw.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
@@ -57,6 +62,7 @@ impl Args {
             data,
             episodes,
             beta: 0.0,
+            consistency_blocks: vec![],
             seed: 42,
             seeds: vec![],
             budget: 50,
@@ -86,7 +92,10 @@ fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) ->
         elites: a.elites,
         ..Default::default()
     };
-    let planner = Planner::cem(cem, a.beta, run.model.frameskip, run.action_stats.clone());
+    let mut planner = Planner::cem(cem, a.beta, run.model.frameskip, run.action_stats.clone());
+    if !a.consistency_blocks.is_empty() {
+        planner.hops = a.consistency_blocks.clone();
+    }
     let cfg = EvalConfig {
         episodes: a.episodes,
         seed,

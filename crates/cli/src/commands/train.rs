@@ -45,6 +45,11 @@ pub struct Args {
     /// Validate every N steps (default: once per epoch).
     #[arg(long, default_value_t = 0)]
     pub val_every: u64,
+    /// Training clip lengths: `max-adaptive` (every start its longest clip, 2 ..= H + 1
+    /// frames, one length per batch: the Fast-LeWM release's default) or `full` (LeWM's and
+    /// the default for lewm).
+    #[arg(long)]
+    pub clip_lengths: Option<String>,
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -61,7 +66,7 @@ pub fn short_run(
     lr: f64,
     seed: u64,
 ) -> anyhow::Result<TrainOutcome> {
-    let mut t = TrainConfig::paper_defaults(batch, steps, seed);
+    let mut t = TrainConfig::paper_defaults(batch, steps, seed).with_recipe_clips(&model);
     t.lr = lr;
     t.log_every = 5;
     t.checkpoint_every = steps;
@@ -115,14 +120,20 @@ pub fn model_config(model: &str, variant: &str, preset: &str, action_dim: usize)
 pub fn run(a: Args) -> anyhow::Result<()> {
     let ds = Dataset::open(&a.data)?;
     let model = model_config(&a.model, &a.variant, &a.preset, ds.action_dim())?;
+    let mut train_cfg = TrainConfig::paper_defaults(a.batch_size, 0, a.seed).with_recipe_clips(&model);
+    if let Some(lengths) = a.clip_lengths {
+        train_cfg.clip_lengths = lengths
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--clip-lengths: {e}"))?;
+    }
+    train_cfg.val_fraction = a.val_fraction;
     let total = match a.steps {
         Some(s) => s,
-        None => fastlewm_train::epoch_steps(&ds, &model, a.val_fraction, a.seed, a.batch_size, a.epochs),
+        None => fastlewm_train::epoch_steps(&ds, &model, &train_cfg, a.epochs)?,
     };
     anyhow::ensure!(total > 0, "{}: nothing to train on (0 steps)", a.data.display());
-    let mut train_cfg = TrainConfig::paper_defaults(a.batch_size, total, a.seed);
+    train_cfg.total_steps = total;
     train_cfg.lr = a.lr;
-    train_cfg.val_fraction = a.val_fraction;
     train_cfg.log_every = a.log_every;
     train_cfg.checkpoint_every = a.checkpoint_every;
     train_cfg.val_every = a.val_every;
