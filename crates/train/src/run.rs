@@ -157,6 +157,15 @@ impl RunDir {
             }
             None => return Err(TrainError::file(&path, "no 'format_version': not a fastlewm run")),
         }
+        if value.pointer("/model/fast/state_hidden").is_some()
+            && value.pointer("/model/kind") == Some(&"fast-lewm".into())
+        {
+            return Err(TrainError::file(
+                &path,
+                "a Fast-LeWM run of the paper-text network of fastlewm before 0.2 (state token, parallel \
+                 predictor); this fastlewm builds the authors' released architecture: retrain the run",
+            ));
+        }
         serde_json::from_value(value).map_err(|e| TrainError::file(&path, format!("invalid run config: {e}")))
     }
 

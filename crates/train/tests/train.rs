@@ -223,3 +223,15 @@ fn a_diverging_run_stops_with_the_last_checkpoint_intact() {
     assert!(state.contains("\"step\""));
     assert!(run.join("model.safetensors").is_file());
 }
+
+#[test]
+fn runs_of_the_paper_text_fast_lewm_are_refused_by_name() {
+    let tmp = tempfile::tempdir().unwrap();
+    let old = r#"{"format_version": 1, "model": {"kind": "fast-lewm", "fast": {"state_hidden": 768}}}"#;
+    std::fs::write(tmp.path().join("config.json"), old).unwrap();
+    let e = RunDir::new(tmp.path()).read_config().unwrap_err().to_string();
+    assert!(
+        e.contains("config.json") && e.contains("paper-text") && e.contains("retrain"),
+        "{e}"
+    );
+}
