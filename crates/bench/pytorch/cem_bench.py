@@ -5,11 +5,11 @@ over H action blocks of 5*A values (candidate 0 = the current mean, the `elites`
 set the next mean and unbiased std, cost = ||zhat_H - z_goal||^2), in fp32 under
 torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the `plan_anchor`
 call (once per plan) and the `predict_terminal_shared` calls, as in the Rust planner: the cost
-reads the terminal latent only, so Fast-LeWM's parallel predictor runs on the last prefix, and
-every candidate starts at the plan's one anchor, so Fast-LeWM's state token and its keys/values
-are computed once per plan, and its first modulation head is folded with the anchor (the Rust
+reads the terminal latent only, so Fast-LeWM's pointwise predictor runs on the last prefix, and
+every candidate starts at the plan's one anchor, so Fast-LeWM's latent token and its
+keys/values are computed once per plan, and its fusion is folded with the anchor (the Rust
 engine takes the same savings; models.py says which). The engine `torch-eager-unshared`
-(standalone only) times the plain `predict_terminal` instead: the state token per candidate,
+(standalone only) times the plain `predict_terminal` instead: the latent token per candidate,
 no folding, the before of that change.
 
 `fastlewm bench plan --compare-torch` starts this script with THP_MEM_ALLOC_ENABLE=1 (PyTorch's

@@ -128,7 +128,7 @@ impl Engine {
 
     /// [`Self::predict`] restricted to the output indices `outputs` (ascending; None: all):
     /// `[batch, outputs.len(), D]`. Fast-LeWM runs its prefix encoder on every block (the
-    /// causal attention needs them all) but its parallel predictor only on the wanted prefixes,
+    /// causal attention needs them all) but its pointwise predictor only on the wanted prefixes,
     /// since predictor token k reads prefix k alone; a CEM cost that reads the terminal latent
     /// needs one of the H predictor rows per candidate. LeWM's rollout needs every step anyway.
     pub fn predict_outputs(

@@ -173,8 +173,8 @@ impl FastLewmWeights {
         }
     }
 
-    /// The prefix encoder for `c` candidates, up to the form the predictor's modulation heads
-    /// read: `state_kv` holds the latent token's keys/values for one anchor per candidate or one
+    /// The prefix encoder for `c` candidates, to the prefix tokens the predictor reads:
+    /// `state_kv` holds the latent token's keys/values for one anchor per candidate or one
     /// shared row (from [`Self::state_kv`]; empty without a latent token); `blocks`
     /// `[c, h, block_dim]`. Writes `prefixes` `[c, outputs.len(), D]`: the prefix tokens
     /// `outputs` (ascending, below `h`; `0..h` for all of them), which
@@ -207,7 +207,7 @@ impl FastLewmWeights {
             row.iter_mut().zip(self.pos(p)).for_each(|(v, q)| *v += q);
         }
 
-        // Causal prefix encoder over the action tokens, the state token's keys in front. Its
+        // Causal prefix encoder over the action tokens, the latent token's keys in front. Its
         // last layer feeds only the prefix norm, so past its keys/values it runs on the wanted
         // prefixes alone (the planner's terminal cost: one token in five).
         let w = outputs.len();

@@ -29,7 +29,7 @@ pub fn dynamics_flops(c: &ModelConfig, candidates: usize, nblocks: usize) -> Dyn
 }
 
 /// FLOPs per CEM iteration of the planner's terminal cost: as [`dynamics_flops`], but Fast-LeWM's
-/// parallel predictor runs on the last prefix only (`Engine::predict_outputs`, and burn's
+/// pointwise predictor runs on the last prefix only (`Engine::predict_outputs`, and burn's
 /// `WorldModel::predict_outputs`).
 pub fn plan_dynamics_flops(c: &ModelConfig, candidates: usize, nblocks: usize) -> DynamicsFlops {
     counted(c, candidates, nblocks, Some(1))

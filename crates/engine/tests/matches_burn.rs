@@ -229,7 +229,7 @@ fn long_action_lewm_matches_burn() {
 
 #[test]
 fn shared_and_repeated_anchors_agree() {
-    // A shared z row (state token cached) and the same z repeated per candidate give the same
+    // A shared z row (latent token and fused anchor cached) and the same z repeated per candidate give the same
     // latents; a second call with another shared z must not reuse the first one's cache.
     let config = small_config(ModelKind::FastLewm, Variant::Full);
     let (model, _) = random_model(&config, 21);

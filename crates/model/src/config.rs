@@ -19,7 +19,7 @@ pub const NORM_EPS: f64 = 1e-5;
 pub enum ModelKind {
     /// LeWM: one-step autoregressive conditional transformer, rolled out H times (docs/model.md §2.3).
     Lewm,
-    /// Fast-LeWM: action-prefix encoder + parallel predictor, all H latents in one pass (§2.4).
+    /// Fast-LeWM (the authors' release): action-prefix encoder + pointwise predictor, all H latents in one pass (§2.4).
     FastLewm,
 }
 
@@ -31,7 +31,7 @@ pub enum Variant {
     Full,
     /// Fast-LeWM trained on the terminal prefix k = H only.
     TerminalOnly,
-    /// Fast-LeWM whose prefix encoder sees only the action tokens (no state token).
+    /// Fast-LeWM whose prefix encoder sees only the action tokens (no latent token: the paper's "no state token").
     NoStateToken,
     /// LeWM with one action block of `horizon * frameskip` primitive actions: one model step
     /// jumps to t + 25.

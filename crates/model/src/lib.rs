@@ -2,7 +2,7 @@
 //!
 //! Reading order: `config` (sizes and presets) -> `layers` (attention, MLP, blocks) ->
 //! `encoder` + `projector` (pixels -> latent) -> `action` (action blocks -> tokens) -> `lewm`
-//! (autoregressive baseline) -> `fast_lewm` (action-prefix encoder + parallel predictor) ->
+//! (autoregressive baseline) -> `fast_lewm` (action-prefix encoder + pointwise predictor, as the authors' release builds them) ->
 //! `sigreg` (anti-collapse regulariser) -> `world_model` (the interface trainers and planners
 //! use) -> `planning` (burn's forward behind `fastlewm_infer::PlanningModel`) -> `params`
 //! (parameter counting and gradient walks).

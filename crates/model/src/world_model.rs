@@ -133,7 +133,7 @@ impl WorldModel {
     }
 
     /// [`Self::predict`] at the output indices `outputs` only (ascending): `[B, outputs.len(), D]`.
-    /// Fast-LeWM runs its parallel predictor on those prefixes alone (predictor token k reads
+    /// Fast-LeWM runs its pointwise predictor on those prefixes alone (predictor token k reads
     /// prefix k only), and its last prefix layer past the keys/values too; LeWM rolls out every
     /// step and keeps the wanted ones.
     pub fn predict_outputs(
