@@ -22,6 +22,10 @@ costs go through the release's own get_cost / rollout / criterion path and are c
 against the direct formulas. Asserts the release's paper-size parameter counts.
 
 Usage: python make_release_fixtures.py --out DIR --size small|paper [--seed 0] [--variant full|no-state-token]
+
+Needs torch, numpy and `transformers==5.3.0` (the version the release pins; newer ones rename
+the ViT's state-dict keys, e.g. `encoder.layers.N.attention.q_proj`), e.g.
+`.cache/torch-venv/bin/pip install transformers==5.3.0`.
 """
 
 import argparse
