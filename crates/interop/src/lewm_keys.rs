@@ -98,16 +98,33 @@ impl Builder {
     }
 }
 
-/// The mapping for a LeWM config (kind `lewm`, variant `full`); `None` for any other model,
-/// which has no LeWM counterpart.
+/// The mapping for a LeWM config (kind `lewm`, variant `full`) or a Fast-LeWM one (any variant
+/// but long-action: the authors' release, `jepa.JEPA` keys); `None` for a model with no such
+/// counterpart.
 pub fn key_map(c: &ModelConfig) -> Option<KeyMap> {
-    if c.kind != ModelKind::Lewm || c.variant != Variant::Full {
-        return None;
-    }
     let mut b = Builder {
         entries: Vec::new(),
         counters: Vec::new(),
     };
+    match (c.kind, c.variant) {
+        (ModelKind::Lewm, Variant::Full) => {
+            encoder_keys(&mut b, c);
+            lewm_dynamics_keys(&mut b, c);
+        }
+        (ModelKind::FastLewm, Variant::Full | Variant::TerminalOnly | Variant::NoStateToken) => {
+            encoder_keys(&mut b, c);
+            release_dynamics_keys(&mut b, c);
+        }
+        _ => return None,
+    }
+    Some(KeyMap {
+        entries: b.entries,
+        counters: b.counters,
+    })
+}
+
+/// The HF ViT encoder and the projector, the same in LeWM and the Fast-LeWM release.
+fn encoder_keys(b: &mut Builder, c: &ModelConfig) {
     let e = &c.encoder;
     let (w, p, d) = (e.width, e.patch_size, c.latent_dim);
     let patches = (e.image_size / p).pow(2);
@@ -171,6 +188,11 @@ pub fn key_map(c: &ModelConfig) -> Option<KeyMap> {
     }
     b.layer_norm("encoder.norm", "encoder.layernorm", w);
     b.projector("projector", "projector", w, c.projector_hidden, d);
+}
+
+/// LeWM's action embedder, predictor and pred_proj.
+fn lewm_dynamics_keys(b: &mut Builder, c: &ModelConfig) {
+    let d = c.latent_dim;
     // Action embedder: Conv1d(5A -> 10, k=1) then Linear -> SiLU -> Linear.
     let (block, bottleneck, hidden) = (
         c.action_block_dim(),
@@ -236,10 +258,52 @@ pub fn key_map(c: &ModelConfig) -> Option<KeyMap> {
     }
     b.layer_norm(&format!("{pred}.norm"), "predictor.transformer.norm", d);
     b.projector(&format!("{dynamics}.pred_proj"), "pred_proj", d, c.projector_hidden, d);
-    Some(KeyMap {
-        entries: b.entries,
-        counters: b.counters,
-    })
+}
+
+/// The Fast-LeWM release's `action_encoder` (`Embedder` around an `ActionPrefixEmbedder`),
+/// `predictor` (`ARPredictor`) and `pred_proj` (docs/model.md §2.4). Its identity projections,
+/// softmax and dropouts hold no tensors.
+fn release_dynamics_keys(b: &mut Builder, c: &ModelConfig) {
+    let (d, f) = (c.latent_dim, &c.fast);
+    let dynamics = "dynamics.FastLewm";
+    let (ours, rel) = (format!("{dynamics}.prefix_encoder"), "action_encoder.impl");
+    let block = c.action_block_dim();
+    b.dense(&format!("{ours}.tokens.bottleneck"), &format!("{rel}.token_proj"), block, f.token_dim);
+    b.dense(&format!("{ours}.tokens.fc1"), &format!("{rel}.embed.0"), f.token_dim, f.token_hidden);
+    b.dense(&format!("{ours}.tokens.fc2"), &format!("{rel}.embed.2"), f.token_hidden, d);
+    if c.variant != Variant::NoStateToken {
+        b.dense(&format!("{ours}.latent.fc1"), &format!("{rel}.latent_proj.0"), d, f.latent_hidden);
+        b.dense(&format!("{ours}.latent.fc2"), &format!("{rel}.latent_proj.2"), f.latent_hidden, d);
+    }
+    let inner = f.prefix_inner();
+    for i in 0..f.prefix_depth {
+        let (o, r) = (format!("{ours}.blocks.{i}"), format!("{rel}.temporal_mixer.layers.{i}"));
+        b.layer_norm(&format!("{o}.attn_norm"), &format!("{r}.attn.norm"), d);
+        b.linear(&format!("{o}.attn.qkv"), &format!("{r}.attn.to_qkv"), d, 3 * inner, vec![3 * inner, d], false);
+        b.dense(&format!("{o}.attn.out"), &format!("{r}.attn.to_out.0"), inner, d);
+        b.layer_norm(&format!("{o}.mlp_norm"), &format!("{r}.mlp.net.0"), d);
+        b.dense(&format!("{o}.mlp.fc1"), &format!("{r}.mlp.net.1"), d, f.prefix_mlp_dim);
+        b.dense(&format!("{o}.mlp.fc2"), &format!("{r}.mlp.net.4"), f.prefix_mlp_dim, d);
+    }
+    b.layer_norm(&format!("{ours}.norm"), &format!("{rel}.temporal_mixer.norm"), d);
+    b.layer_norm(&format!("{ours}.out_norm"), &format!("{rel}.out_norm"), d);
+    let pred = format!("{dynamics}.predictor");
+    b.layer_norm(&format!("{pred}.fusion_norm"), "predictor.action_fusion_norm", 3 * d);
+    b.dense(&format!("{pred}.fusion_fc1"), "predictor.action_fusion_mlp.0", 3 * d, f.fusion_hidden);
+    b.dense(&format!("{pred}.fusion_fc2"), "predictor.action_fusion_mlp.2", f.fusion_hidden, d);
+    let vi = f.value_inner();
+    for i in 0..f.predictor_depth {
+        let (o, r) = (format!("{pred}.blocks.{i}"), format!("predictor.transition_stack.layers.{i}"));
+        b.dense(&format!("{o}.modulation"), &format!("{r}.adaLN_modulation.1"), d, 6 * d);
+        b.layer_norm(&format!("{o}.value_norm"), &format!("{r}.value_proj.norm"), d);
+        b.linear(&format!("{o}.to_v"), &format!("{r}.value_proj.to_v"), d, vi, vec![vi, d], false);
+        b.dense(&format!("{o}.to_out"), &format!("{r}.value_proj.to_out.0"), vi, d);
+        b.layer_norm(&format!("{o}.mlp_norm"), &format!("{r}.mlp.net.0"), d);
+        b.dense(&format!("{o}.mlp.fc1"), &format!("{r}.mlp.net.1"), d, f.predictor_mlp_dim);
+        b.dense(&format!("{o}.mlp.fc2"), &format!("{r}.mlp.net.4"), f.predictor_mlp_dim, d);
+    }
+    b.layer_norm(&format!("{pred}.norm"), "predictor.transition_stack.norm", d);
+    b.projector(&format!("{dynamics}.pred_proj"), "pred_proj", d, c.projector_hidden, d);
 }
 
 /// `[rows, cols]` row-major -> `[cols, rows]`.
@@ -330,13 +394,41 @@ mod tests {
             .map(|e| e.ours_shape.iter().product::<usize>())
             .sum();
         assert_eq!(params, 18_034_478);
-        assert!(key_map(&ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap()).is_none());
+        let long = ModelConfig::preset("paper", ModelKind::Lewm, 2).unwrap().with_variant(Variant::LongAction).unwrap();
+        assert!(key_map(&long).is_none());
+    }
+
+    #[test]
+    fn paper_fast_lewm_has_the_releases_keys_and_parameter_count() {
+        // The release's paper-size JEPA: 349 state-dict keys (BatchNorm counters included),
+        // 17,913,184 parameters.
+        let c = ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap();
+        let m = key_map(&c).unwrap();
+        let keys: usize = m.entries.iter().map(|e| e.lewm.len()).sum::<usize>() + m.counters.len();
+        assert_eq!(keys, 349);
+        let stats = |e: &Entry| e.ours.ends_with("running_mean") || e.ours.ends_with("running_var");
+        let params: usize = m
+            .entries
+            .iter()
+            .filter(|e| !stats(e))
+            .map(|e| e.ours_shape.iter().product::<usize>())
+            .sum();
+        assert_eq!(params, 17_913_184);
     }
 
     #[test]
     fn our_side_is_exactly_what_the_model_saves() {
+        for (kind, variant) in [
+            (ModelKind::Lewm, Variant::Full),
+            (ModelKind::FastLewm, Variant::Full),
+            (ModelKind::FastLewm, Variant::NoStateToken),
+        ] {
+            our_side_is_what_the_model_saves(ModelConfig::preset("tiny", kind, 2).unwrap().with_variant(variant).unwrap());
+        }
+    }
+
+    fn our_side_is_what_the_model_saves(c: ModelConfig) {
         use burn::prelude::*;
-        let c = ModelConfig::preset("tiny", ModelKind::Lewm, 2).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("m.safetensors");
         fastlewm_model::WorldModel::new(&c, &Device::flex())
