@@ -31,6 +31,11 @@ enum Pv {
         key: String,
     },
     Tensor(Box<TensorRef>),
+    /// A float (kept: module attributes such as a LayerNorm's eps are floats).
+    Float(f64),
+    /// An instance of a class resolved by name only (`torch.save(model)` pickles modules so):
+    /// its class path and the state `BUILD` gave it (`Pv::None` until then).
+    Object { class: String, state: Box<Pv> },
     /// An object we do not interpret (its contents are never tensors of the state dict).
     Opaque,
     Mark,
@@ -162,8 +167,8 @@ impl<'a> Unpickler<'a> {
                     self.stack.push(Pv::Int(v))
                 }
                 b'G' => {
-                    self.take(8)?;
-                    self.stack.push(Pv::Scalar)
+                    let b = self.take(8)?;
+                    self.stack.push(Pv::Float(f64::from_be_bytes(b.try_into().unwrap())))
                 }
                 b'X' => {
                     let n = self.u32()? as usize;
@@ -249,13 +254,17 @@ impl<'a> Unpickler<'a> {
                     self.stack.push(reduce(callable, args)?)
                 }
                 0x81 => {
+                    // NEWOBJ: cls.__new__(cls, *args); its state comes with BUILD.
                     self.pop()?;
-                    self.pop()?;
-                    self.stack.push(Pv::Opaque)
+                    let cls = self.pop()?;
+                    self.stack.push(object_of(cls))
                 }
                 b'b' => {
-                    // BUILD: object state (OrderedDict `_metadata`, ...) is not needed.
-                    self.pop()?;
+                    // BUILD: an object's state (a module's `__dict__`); other values keep theirs.
+                    let state = self.pop()?;
+                    if let Pv::Object { state: s, .. } = self.top()? {
+                        *s = Box::new(state);
+                    }
                 }
                 b's' => {
                     let v = self.pop()?;
@@ -334,6 +343,7 @@ fn reduce(callable: Pv, args: Pv) -> Result<Pv, String> {
     };
     match name.as_str() {
         "collections.OrderedDict" => Ok(Pv::Dict(Vec::new())),
+        "builtins.set" => Ok(args.into_iter().next().unwrap_or(Pv::List(Vec::new()))),
         "torch._utils._rebuild_tensor_v2" | "torch._utils._rebuild_tensor" => match args.as_slice() {
             [Pv::Storage { dtype, key }, Pv::Int(offset), size, stride, ..] => {
                 let shape = ints(size).ok_or("tensor size is not a tuple of ints")?;
@@ -352,7 +362,62 @@ fn reduce(callable: Pv, args: Pv) -> Result<Pv, String> {
             .into_iter()
             .next()
             .ok_or_else(|| "empty _rebuild_parameter".to_string()),
-        _ => Ok(Pv::Opaque),
+        // copyreg's reconstructor (protocol < 2 objects): (cls, base, state).
+        "copyreg._reconstructor" => Ok(args.into_iter().next().map_or(Pv::Opaque, object_of)),
+        _ => Ok(object_of(callable)),
+    }
+}
+
+/// A fresh instance of the class `cls` names (its state set by a later BUILD).
+fn object_of(cls: Pv) -> Pv {
+    match cls {
+        Pv::Global(class) => Pv::Object {
+            class,
+            state: Box::new(Pv::None),
+        },
+        _ => Pv::Opaque,
+    }
+}
+
+/// The value under `key` of a pickled dict.
+fn dict_get<'a>(d: &'a Pv, key: &str) -> Option<&'a Pv> {
+    match d {
+        Pv::Dict(items) => items.iter().find(|(k, _)| matches!(k, Pv::Str(s) if s == key)).map(|(_, v)| v),
+        _ => None,
+    }
+}
+
+/// What `module.state_dict()` would hold, from a pickled `nn.Module` object: its
+/// `_parameters` and persistent `_buffers` under their dotted paths, then its `_modules`'.
+fn module_tensors(module: &Pv, prefix: &str, out: &mut Vec<(String, TensorRef)>) {
+    let Pv::Object { state, .. } = module else { return };
+    let transient: Vec<String> = match dict_get(state, "_non_persistent_buffers_set") {
+        Some(Pv::List(names)) => names
+            .iter()
+            .filter_map(|n| match n {
+                Pv::Str(s) => Some(s.clone()),
+                _ => None,
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    for part in ["_parameters", "_buffers"] {
+        if let Some(Pv::Dict(items)) = dict_get(state, part) {
+            for (k, v) in items {
+                if let (Pv::Str(name), Pv::Tensor(t)) = (k, v)
+                    && !(part == "_buffers" && transient.contains(name))
+                {
+                    out.push((format!("{prefix}{name}"), (**t).clone()));
+                }
+            }
+        }
+    }
+    if let Some(Pv::Dict(children)) = dict_get(state, "_modules") {
+        for (k, child) in children {
+            if let Pv::Str(name) = k {
+                module_tensors(child, &format!("{prefix}{name}."), out);
+            }
+        }
     }
 }
 
@@ -384,9 +449,10 @@ fn gather(storage: &Values, t: &TensorRef) -> Result<Values, String> {
     })
 }
 
-/// The tensors of a state dict saved with `torch.save`. A dict wrapping the state dict under
-/// `state_dict` or `model` (Lightning, LeWM's `load_weights.py` convention) is unwrapped;
-/// non-tensor entries are skipped.
+/// The tensors of a state dict saved with `torch.save`, or of a whole module saved so
+/// (`torch.save(model)`: classes are resolved by name only, never run; the tensors are what its
+/// `state_dict()` would hold). A dict wrapping the state dict under `state_dict` or `model`
+/// (Lightning, LeWM's `load_weights.py` convention) is unwrapped; non-tensor entries are skipped.
 pub fn read_pt(path: &Path) -> Result<TensorMap, InteropError> {
     let err = |m: String| InteropError::file(path, m);
     let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
@@ -420,7 +486,15 @@ pub fn read_pt(path: &Path) -> Result<TensorMap, InteropError> {
     }
     .run()
     .map_err(|m| err(m.to_string()))?;
-    let entries = state_dict_entries(root).ok_or_else(|| err("data.pkl does not hold a dict of tensors".into()))?;
+    let entries = match &root {
+        Pv::Object { .. } => {
+            let mut out = Vec::new();
+            module_tensors(&root, "", &mut out);
+            (!out.is_empty()).then_some(out)
+        }
+        _ => state_dict_entries(root),
+    }
+    .ok_or_else(|| err("data.pkl holds neither a dict of tensors nor a pickled module".into()))?;
     let mut storages: HashMap<String, Values> = HashMap::new();
     let mut out = TensorMap::new();
     for (key, t) in entries {
