@@ -18,8 +18,10 @@ use crate::lewm_keys::{KeyMap, counter_tensor, key_map};
 use crate::tensors::{TensorMap, read_safetensors, write_safetensors};
 use crate::torch_pt::{read_pt, write_pt};
 
-/// A LeWM state dict from `.safetensors` or a `torch.save` file (`.pt`, `.pth`, `.ckpt`). A
-/// Lightning-style `model.` prefix on every key is removed, and ViT keys in the layout LeWM's
+/// A LeWM or Fast-LeWM-release state dict from `.safetensors` or a `torch.save` file (`.pt`,
+/// `.pth`, `.ckpt`: a state dict, a Lightning checkpoint or a whole pickled module). Where keys
+/// carry Lightning's `model.` prefix, those keys are the model (prefix removed) and the rest
+/// are dropped, and ViT keys in the layout LeWM's
 /// `load_weights.py` converts to (`encoder.layers.N.attention.q_proj`, ...) are read back
 /// under their HF names.
 pub fn read_lewm_weights(path: &Path) -> Result<TensorMap, InteropError> {
@@ -27,10 +29,12 @@ pub fn read_lewm_weights(path: &Path) -> Result<TensorMap, InteropError> {
         Some("safetensors") => read_safetensors(path)?,
         _ => read_pt(path)?,
     };
-    if !map.is_empty() && map.keys().all(|k| k.starts_with("model.")) {
+    // A Lightning module's state dict: the world model under `model.`, beside the training
+    // module's own buffers (the release's `sigreg.*`), which are not the model's.
+    if map.keys().any(|k| k.starts_with("model.")) {
         map = map
             .into_iter()
-            .map(|(k, v)| (k["model.".len()..].to_string(), v))
+            .filter_map(|(k, v)| k.strip_prefix("model.").map(|k| (k.to_string(), v)))
             .collect();
     }
     Ok(map.into_iter().map(|(k, v)| (hf_vit_name(&k), v)).collect())

@@ -268,18 +268,50 @@ fn release_dynamics_keys(b: &mut Builder, c: &ModelConfig) {
     let dynamics = "dynamics.FastLewm";
     let (ours, rel) = (format!("{dynamics}.prefix_encoder"), "action_encoder.impl");
     let block = c.action_block_dim();
-    b.dense(&format!("{ours}.tokens.bottleneck"), &format!("{rel}.token_proj"), block, f.token_dim);
-    b.dense(&format!("{ours}.tokens.fc1"), &format!("{rel}.embed.0"), f.token_dim, f.token_hidden);
-    b.dense(&format!("{ours}.tokens.fc2"), &format!("{rel}.embed.2"), f.token_hidden, d);
+    b.dense(
+        &format!("{ours}.tokens.bottleneck"),
+        &format!("{rel}.token_proj"),
+        block,
+        f.token_dim,
+    );
+    b.dense(
+        &format!("{ours}.tokens.fc1"),
+        &format!("{rel}.embed.0"),
+        f.token_dim,
+        f.token_hidden,
+    );
+    b.dense(
+        &format!("{ours}.tokens.fc2"),
+        &format!("{rel}.embed.2"),
+        f.token_hidden,
+        d,
+    );
     if c.variant != Variant::NoStateToken {
-        b.dense(&format!("{ours}.latent.fc1"), &format!("{rel}.latent_proj.0"), d, f.latent_hidden);
-        b.dense(&format!("{ours}.latent.fc2"), &format!("{rel}.latent_proj.2"), f.latent_hidden, d);
+        b.dense(
+            &format!("{ours}.latent.fc1"),
+            &format!("{rel}.latent_proj.0"),
+            d,
+            f.latent_hidden,
+        );
+        b.dense(
+            &format!("{ours}.latent.fc2"),
+            &format!("{rel}.latent_proj.2"),
+            f.latent_hidden,
+            d,
+        );
     }
     let inner = f.prefix_inner();
     for i in 0..f.prefix_depth {
         let (o, r) = (format!("{ours}.blocks.{i}"), format!("{rel}.temporal_mixer.layers.{i}"));
         b.layer_norm(&format!("{o}.attn_norm"), &format!("{r}.attn.norm"), d);
-        b.linear(&format!("{o}.attn.qkv"), &format!("{r}.attn.to_qkv"), d, 3 * inner, vec![3 * inner, d], false);
+        b.linear(
+            &format!("{o}.attn.qkv"),
+            &format!("{r}.attn.to_qkv"),
+            d,
+            3 * inner,
+            vec![3 * inner, d],
+            false,
+        );
         b.dense(&format!("{o}.attn.out"), &format!("{r}.attn.to_out.0"), inner, d);
         b.layer_norm(&format!("{o}.mlp_norm"), &format!("{r}.mlp.net.0"), d);
         b.dense(&format!("{o}.mlp.fc1"), &format!("{r}.mlp.net.1"), d, f.prefix_mlp_dim);
@@ -289,18 +321,48 @@ fn release_dynamics_keys(b: &mut Builder, c: &ModelConfig) {
     b.layer_norm(&format!("{ours}.out_norm"), &format!("{rel}.out_norm"), d);
     let pred = format!("{dynamics}.predictor");
     b.layer_norm(&format!("{pred}.fusion_norm"), "predictor.action_fusion_norm", 3 * d);
-    b.dense(&format!("{pred}.fusion_fc1"), "predictor.action_fusion_mlp.0", 3 * d, f.fusion_hidden);
-    b.dense(&format!("{pred}.fusion_fc2"), "predictor.action_fusion_mlp.2", f.fusion_hidden, d);
+    b.dense(
+        &format!("{pred}.fusion_fc1"),
+        "predictor.action_fusion_mlp.0",
+        3 * d,
+        f.fusion_hidden,
+    );
+    b.dense(
+        &format!("{pred}.fusion_fc2"),
+        "predictor.action_fusion_mlp.2",
+        f.fusion_hidden,
+        d,
+    );
     let vi = f.value_inner();
     for i in 0..f.predictor_depth {
-        let (o, r) = (format!("{pred}.blocks.{i}"), format!("predictor.transition_stack.layers.{i}"));
+        let (o, r) = (
+            format!("{pred}.blocks.{i}"),
+            format!("predictor.transition_stack.layers.{i}"),
+        );
         b.dense(&format!("{o}.modulation"), &format!("{r}.adaLN_modulation.1"), d, 6 * d);
         b.layer_norm(&format!("{o}.value_norm"), &format!("{r}.value_proj.norm"), d);
-        b.linear(&format!("{o}.to_v"), &format!("{r}.value_proj.to_v"), d, vi, vec![vi, d], false);
+        b.linear(
+            &format!("{o}.to_v"),
+            &format!("{r}.value_proj.to_v"),
+            d,
+            vi,
+            vec![vi, d],
+            false,
+        );
         b.dense(&format!("{o}.to_out"), &format!("{r}.value_proj.to_out.0"), vi, d);
         b.layer_norm(&format!("{o}.mlp_norm"), &format!("{r}.mlp.net.0"), d);
-        b.dense(&format!("{o}.mlp.fc1"), &format!("{r}.mlp.net.1"), d, f.predictor_mlp_dim);
-        b.dense(&format!("{o}.mlp.fc2"), &format!("{r}.mlp.net.4"), f.predictor_mlp_dim, d);
+        b.dense(
+            &format!("{o}.mlp.fc1"),
+            &format!("{r}.mlp.net.1"),
+            d,
+            f.predictor_mlp_dim,
+        );
+        b.dense(
+            &format!("{o}.mlp.fc2"),
+            &format!("{r}.mlp.net.4"),
+            f.predictor_mlp_dim,
+            d,
+        );
     }
     b.layer_norm(&format!("{pred}.norm"), "predictor.transition_stack.norm", d);
     b.projector(&format!("{dynamics}.pred_proj"), "pred_proj", d, c.projector_hidden, d);
@@ -394,7 +456,10 @@ mod tests {
             .map(|e| e.ours_shape.iter().product::<usize>())
             .sum();
         assert_eq!(params, 18_034_478);
-        let long = ModelConfig::preset("paper", ModelKind::Lewm, 2).unwrap().with_variant(Variant::LongAction).unwrap();
+        let long = ModelConfig::preset("paper", ModelKind::Lewm, 2)
+            .unwrap()
+            .with_variant(Variant::LongAction)
+            .unwrap();
         assert!(key_map(&long).is_none());
     }
 
@@ -423,7 +488,12 @@ mod tests {
             (ModelKind::FastLewm, Variant::Full),
             (ModelKind::FastLewm, Variant::NoStateToken),
         ] {
-            our_side_is_what_the_model_saves(ModelConfig::preset("tiny", kind, 2).unwrap().with_variant(variant).unwrap());
+            our_side_is_what_the_model_saves(
+                ModelConfig::preset("tiny", kind, 2)
+                    .unwrap()
+                    .with_variant(variant)
+                    .unwrap(),
+            );
         }
     }
 

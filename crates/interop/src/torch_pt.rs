@@ -35,7 +35,10 @@ enum Pv {
     Float(f64),
     /// An instance of a class resolved by name only (`torch.save(model)` pickles modules so):
     /// its class path and the state `BUILD` gave it (`Pv::None` until then).
-    Object { class: String, state: Box<Pv> },
+    Object {
+        class: String,
+        state: Box<Pv>,
+    },
     /// An object we do not interpret (its contents are never tensors of the state dict).
     Opaque,
     Mark,
@@ -382,7 +385,10 @@ fn object_of(cls: Pv) -> Pv {
 /// The value under `key` of a pickled dict.
 fn dict_get<'a>(d: &'a Pv, key: &str) -> Option<&'a Pv> {
     match d {
-        Pv::Dict(items) => items.iter().find(|(k, _)| matches!(k, Pv::Str(s) if s == key)).map(|(_, v)| v),
+        Pv::Dict(items) => items
+            .iter()
+            .find(|(k, _)| matches!(k, Pv::Str(s) if s == key))
+            .map(|(_, v)| v),
         _ => None,
     }
 }
