@@ -1,6 +1,8 @@
-//! Whole LeWM checkpoints in and out: a LeWM state dict (`weights.pt` or `.safetensors`) plus
-//! its `config.json` becomes a run directory that `eval`, `bench` and `openloop` load; a LeWM
-//! run directory goes back to LeWM's keys and config layout.
+//! Whole checkpoints in and out: a LeWM state dict (`weights.pt` or `.safetensors`) plus its
+//! `config.json`, or a Fast-LeWM release checkpoint (`*_object.ckpt`, `*_weights.ckpt`, a
+//! plain state dict; its config read from the shapes), becomes a run directory that `eval`,
+//! `bench` and `openloop` load; a LeWM or Fast-LeWM run goes back to the original keys and
+//! config layout.
 //!
 //! Every key is checked before anything is written: one error lists each missing, unexpected
 //! and mis-shaped key.
@@ -15,6 +17,7 @@ use fastlewm_train::{RunConfig, RunDir, TrainConfig, cpu_device};
 use crate::InteropError;
 use crate::lewm_config::{lewm_config_from_model, model_config_from_lewm};
 use crate::lewm_keys::{KeyMap, counter_tensor, key_map};
+use crate::release_config::{is_release_state_dict, model_config_from_release, release_config_from_model};
 use crate::tensors::{TensorMap, read_safetensors, write_safetensors};
 use crate::torch_pt::{read_pt, write_pt};
 
@@ -61,18 +64,54 @@ fn hf_vit_name(key: &str) -> String {
     format!("encoder.encoder.layer.{layer}.{tail}")
 }
 
+fn read_json(path: &Path) -> Result<serde_json::Value, InteropError> {
+    let text = std::fs::read_to_string(path).map_err(|e| InteropError::file(path, e))?;
+    serde_json::from_str(&text).map_err(|e| InteropError::file(path, format!("not valid JSON: {e}")))
+}
+
 /// Reads LeWM's `config.json` into our config (`frameskip` unless the file names one).
 pub fn read_lewm_config(path: &Path, frameskip: usize) -> Result<ModelConfig, InteropError> {
-    let text = std::fs::read_to_string(path).map_err(|e| InteropError::file(path, e))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| InteropError::file(path, format!("not valid JSON: {e}")))?;
-    model_config_from_lewm(&value, frameskip).map_err(|m| InteropError::file(path, m))
+    model_config_from_lewm(&read_json(path)?, frameskip).map_err(|m| InteropError::file(path, m))
+}
+
+/// The config of a checkpoint's state dict: a Fast-LeWM release one from its shapes (and
+/// `config` where given), a LeWM one from its `config` (required).
+pub fn checkpoint_config(
+    weights: &Path,
+    map: &TensorMap,
+    config: Option<&Path>,
+    frameskip: usize,
+) -> Result<ModelConfig, InteropError> {
+    if is_release_state_dict(map) {
+        let value = config.map(read_json).transpose()?;
+        let value = match value {
+            // The caller's frameskip, unless the config names one.
+            Some(mut v) if v.get("frameskip").is_none() && v.pointer("/wm/action_frame_skip").is_none() => {
+                if let Some(o) = v.as_object_mut() {
+                    o.insert("frameskip".into(), frameskip.into());
+                }
+                Some(v)
+            }
+            Some(v) => Some(v),
+            None => Some(serde_json::json!({"frameskip": frameskip})),
+        };
+        model_config_from_release(map, value.as_ref())
+            .map_err(|m| InteropError::file(config.unwrap_or(weights), m))
+    } else {
+        let config = config.ok_or_else(|| {
+            InteropError::file(
+                weights,
+                "a LeWM state dict (no Fast-LeWM release keys): pass its config.json with --config",
+            )
+        })?;
+        read_lewm_config(config, frameskip)
+    }
 }
 
 fn lewm_map(c: &ModelConfig) -> Result<KeyMap, InteropError> {
     key_map(c).ok_or_else(|| {
         InteropError::Model(fastlewm_model::ModelError::InvalidConfig(format!(
-            "{:?} {:?} has no LeWM checkpoint layout (only lewm, variant full)",
+            "{:?} {:?} has no checkpoint layout outside fastlewm (LeWM full; Fast-LeWM full, terminal-only, no-state-token)",
             c.kind, c.variant
         )))
     })
@@ -209,22 +248,25 @@ impl Drop for Staging {
     }
 }
 
-/// `fastlewm import-lewm`: LeWM `weights` + `config` -> run directory `out`. The written
-/// weights are loaded back into a [`WorldModel`] before the directory gets its final name.
+/// `fastlewm import-lewm`: a LeWM `weights` + `config`, or a Fast-LeWM release checkpoint
+/// (`config` optional) -> run directory `out`. The written weights are loaded back into a
+/// [`WorldModel`] before the directory gets its final name.
 pub fn import_lewm(
     weights: &Path,
-    config: &Path,
+    config: Option<&Path>,
     frameskip: usize,
     ctx: &RunContext,
     out: &Path,
     force: bool,
 ) -> Result<RunConfig, InteropError> {
-    let model = read_lewm_config(config, frameskip)?;
+    let map = read_lewm_weights(weights)?;
+    let model = checkpoint_config(weights, &map, config, frameskip)?;
+    let described_by = config.unwrap_or(weights);
     if ctx.action_stats.dim() != model.action_dim {
         return Err(InteropError::file(
-            config,
+            described_by,
             format!(
-                "the checkpoint takes {}-d actions (action_encoder.input_dim / frameskip {}) but the dataset has {}-d actions",
+                "the checkpoint takes {}-d actions (action block width / frameskip {}) but the dataset has {}-d actions",
                 model.action_dim,
                 model.frameskip,
                 ctx.action_stats.dim()
@@ -233,14 +275,14 @@ pub fn import_lewm(
     }
     if ctx.image_size != model.encoder.image_size {
         return Err(InteropError::file(
-            config,
+            described_by,
             format!(
                 "the encoder takes {0} px frames but the dataset's are {1} px (import the dataset with --image-size {0})",
                 model.encoder.image_size, ctx.image_size
             ),
         ));
     }
-    let ours = lewm_to_ours(&read_lewm_weights(weights)?, &model, weights)?;
+    let ours = lewm_to_ours(&map, &model, weights)?;
     let staging = Staging::new(out, force)?;
     let run = RunDir::new(&staging.tmp);
     write_safetensors(&run.weights(), &ours)?;
@@ -270,12 +312,18 @@ pub fn import_lewm(
 /// Files [`export_lewm`] writes into its output directory.
 pub const EXPORT_FILES: [&str; 4] = ["weights.pt", "model.safetensors", "config.json", "action_stats.json"];
 
-/// `fastlewm export-lewm`: a LeWM run directory -> `out/` with LeWM's state dict (as
-/// `weights.pt` and `model.safetensors`), LeWM's `config.json` and the run's action statistics.
+/// `fastlewm export-lewm`: a LeWM or Fast-LeWM run directory -> `out/` with the original's
+/// state dict (LeWM's or the release's `jepa.JEPA` keys, as `weights.pt` and
+/// `model.safetensors`), its config (LeWM's `config.json`, or the release's constructor
+/// arguments) and the run's action statistics.
 pub fn export_lewm(run_dir: &Path, out: &Path, force: bool) -> Result<RunConfig, InteropError> {
     let run = RunDir::new(run_dir);
     let rc = run.read_config()?;
-    let config = lewm_config_from_model(&rc.model).map_err(|m| InteropError::file(&run.config(), m))?;
+    let config = match rc.model.kind {
+        fastlewm_model::ModelKind::Lewm => lewm_config_from_model(&rc.model),
+        fastlewm_model::ModelKind::FastLewm => release_config_from_model(&rc.model),
+    }
+    .map_err(|m| InteropError::file(&run.config(), m))?;
     let ours = read_safetensors(&run.weights())?;
     let lewm = ours_to_lewm(&ours, &rc.model, &run.weights())?;
     let staging = Staging::new(out, force)?;

@@ -57,7 +57,7 @@ fn import(dir: &Path, tmp: &Path) -> PathBuf {
     let run = tmp.join("run");
     import_lewm(
         &dir.join("weights.pt"),
-        &dir.join("config.json"),
+        Some(&dir.join("config.json")),
         5,
         &context(c.encoder.image_size, c.action_dim),
         &run,
@@ -298,7 +298,7 @@ fn dataset_mismatches_are_refused_before_writing() {
     let run = tmp.path().join("run");
     let e = import_lewm(
         &dir.join("weights.pt"),
-        &dir.join("config.json"),
+        Some(&dir.join("config.json")),
         5,
         &context(64, 2),
         &run,
@@ -309,7 +309,7 @@ fn dataset_mismatches_are_refused_before_writing() {
     assert!(e.contains("--image-size 32"), "{e}");
     let e = import_lewm(
         &dir.join("weights.pt"),
-        &dir.join("config.json"),
+        Some(&dir.join("config.json")),
         5,
         &context(32, 5),
         &run,

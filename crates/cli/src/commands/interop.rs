@@ -11,13 +11,16 @@ use fastlewm_interop::{RunContext, export_lewm, import_lewm};
 
 #[derive(clap::Args)]
 pub struct ImportLewmArgs {
-    /// LeWM state dict: `weights.pt` (torch.save) or `model.safetensors`.
+    /// The checkpoint: a LeWM state dict (`weights.pt`, `model.safetensors`) or a Fast-LeWM
+    /// release file (`Fast-lewm_<env>_object.ckpt`, `*_weights.ckpt`, a plain state dict).
     #[arg(long)]
     weights: PathBuf,
-    /// LeWM's model config (`config.json` released beside the weights, or the resolved
-    /// training config as JSON).
+    /// The model config as JSON. LeWM: required (`config.json` released beside the weights,
+    /// or the resolved training config). Fast-LeWM release: optional, read from the shapes;
+    /// give one only for head counts or a frameskip other than the release's (see
+    /// docs/lewm-interop.md).
     #[arg(long)]
-    config: PathBuf,
+    config: Option<PathBuf>,
     /// Dataset the model will plan on: gives the env, the frame size to check against and the
     /// action statistics (LeWM checkpoints carry none; LeWM z-scores with the training set's).
     #[arg(long)]
@@ -40,19 +43,26 @@ pub fn import_lewm_cmd(a: ImportLewmArgs) -> anyhow::Result<()> {
         action_stats: ds.action_stats()?,
         dataset: a.data.display().to_string(),
     };
-    let rc = import_lewm(&a.weights, &a.config, a.frameskip, &ctx, &a.out, a.force)?;
-    let e = &rc.model.encoder;
+    let rc = import_lewm(&a.weights, a.config.as_deref(), a.frameskip, &ctx, &a.out, a.force)?;
+    let (m, e) = (&rc.model, &rc.model.encoder);
+    let dynamics = match m.kind {
+        fastlewm_model::ModelKind::Lewm => format!("LeWM, predictor depth {}, history {}", m.lewm.depth, m.history),
+        fastlewm_model::ModelKind::FastLewm => format!(
+            "Fast-LeWM ({}), prefix encoder depth {}, predictor depth {}",
+            m.variant.name(),
+            m.fast.prefix_depth,
+            m.fast.predictor_depth
+        ),
+    };
     println!(
-        "imported {} into {}: LeWM, ViT {}px/{} width {} depth {}, predictor depth {}, history {}, A = {}, env {}",
+        "imported {} into {}: {dynamics}, ViT {}px/{} width {} depth {}, A = {}, env {}",
         a.weights.display(),
         a.out.display(),
         e.image_size,
         e.patch_size,
         e.width,
         e.depth,
-        rc.model.lewm.depth,
-        rc.model.history,
-        rc.model.action_dim,
+        m.action_dim,
         rc.env
     );
     Ok(())
@@ -60,9 +70,10 @@ pub fn import_lewm_cmd(a: ImportLewmArgs) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct ExportLewmArgs {
-    /// A LeWM run directory (trained here or imported).
+    /// A LeWM or Fast-LeWM run directory (trained here or imported).
     run: PathBuf,
-    /// Output directory: weights.pt, model.safetensors (LeWM keys), config.json, action_stats.json.
+    /// Output directory: weights.pt, model.safetensors (LeWM's or the release's keys),
+    /// config.json, action_stats.json.
     #[arg(long)]
     out: PathBuf,
     #[arg(long)]
