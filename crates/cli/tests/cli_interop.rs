@@ -1,5 +1,6 @@
-//! The LeWM interop commands as a user runs them: import a LeWM checkpoint, plan and open-loop
-//! with it, export it back, refuse a broken one; HDF5 export/import (with `--features hdf5`).
+//! The LeWM interop commands as a user runs them: import a LeWM checkpoint or a Fast-LeWM
+//! release one, plan and open-loop with it, export it back, refuse a broken one; HDF5
+//! export/import (with `--features hdf5`).
 
 mod common;
 
@@ -123,6 +124,69 @@ fn imported_lewm_checkpoint_plans_and_exports_back() {
         "{err}"
     );
     assert!(!bad_run.exists());
+}
+
+#[test]
+fn released_fast_lewm_checkpoint_plans_and_exports_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, run, exp) = (tmp.path().join("ds"), tmp.path().join("run"), tmp.path().join("exp"));
+    collect(&data);
+    let release = fixtures().join("release_small");
+    // The whole-module pickle, as the authors publish `Fast-lewm_<env>_object.ckpt`.
+    let (code, out, err) = fastlewm(&[
+        "import-lewm",
+        "--weights",
+        release.join("Fast-lewm_object.ckpt").to_str().unwrap(),
+        "--config",
+        release.join("config.json").to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("Fast-LeWM (full)") && out.contains("env two-room"),
+        "{out}"
+    );
+    // Planning with the release's self-consistency split.
+    let (code, out, err) = fastlewm(&[
+        "eval",
+        "--run",
+        run.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--iterations",
+        "2",
+        "--elites",
+        "2",
+        "--beta",
+        "1",
+        "--consistency-blocks",
+        "2,3",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("| two-room | fast-lewm | full |"), "{out}");
+    let (code, _, err) = fastlewm(&["export-lewm", run.to_str().unwrap(), "--out", exp.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    // The export is the release's state dict and constructor arguments: it imports again.
+    let (code, out, err) = fastlewm(&[
+        "import-lewm",
+        "--weights",
+        exp.join("weights.pt").to_str().unwrap(),
+        "--config",
+        exp.join("config.json").to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        tmp.path().join("run2").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("Fast-LeWM (full)"), "{out}");
 }
 
 #[cfg(feature = "hdf5")]

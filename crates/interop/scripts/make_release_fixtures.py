@@ -22,6 +22,10 @@ costs go through the release's own get_cost / rollout / criterion path and are c
 against the direct formulas. Asserts the release's paper-size parameter counts.
 
 Usage: python make_release_fixtures.py --out DIR --size small|paper [--seed 0] [--variant full|no-state-token]
+       python make_release_fixtures.py --check-export EXPORT --out DIR
+The second form builds the release's JEPA from the constructor arguments in EXPORT/config.json
+(as `fastlewm export-lewm` writes them), loads EXPORT/weights.pt with strict=True and checks
+that it reproduces the outputs saved in fixture directory DIR (float64, within 1e-4).
 """
 
 import argparse
@@ -99,13 +103,17 @@ def release_kwargs(size, variant):
 
 def build(size, variant):
     """The release's JEPA for these sizes (float32, PyTorch's default initialisation)."""
-    k = release_kwargs(size, variant)
+    return build_from_kwargs(release_kwargs(size, variant), ACTION_DIM, FRAMESKIP)
+
+
+def build_from_kwargs(k, action_dim, frameskip):
+    """The release's JEPA from its parts' constructor arguments."""
     # spt.backbone.utils.vit_hf: a ViTModel without pooler or mask token, pos-encoding interpolation on.
     encoder = ViTModel(ViTConfig(**k["encoder"]), add_pooling_layer=False, use_mask_token=False)
     encoder.config.interpolate_pos_encoding = True
     action_encoder = module.Embedder(**k["action_encoder"])
-    action_encoder.impl.action_base_dim = ACTION_DIM
-    action_encoder.impl.action_frame_skip = FRAMESKIP
+    action_encoder.impl.action_base_dim = action_dim
+    action_encoder.impl.action_frame_skip = frameskip
     return jepa.JEPA(
         encoder=encoder,
         predictor=module.ARPredictor(**k["predictor"]),
@@ -213,6 +221,27 @@ def check_paper_counts():
     assert sum(PAPER_COUNTS.values()) == 17_913_184
 
 
+@torch.no_grad()
+def check_export(export, fixtures):
+    """Our export in the release's classes: strict load, then the fixtures' outputs."""
+    config = json.loads((export / "config.json").read_text())
+    kwargs = {part: config[part] for part in PARTS}
+    kwargs["encoder"] = {k: v for k, v in config["encoder"].items()}
+    model = build_from_kwargs(kwargs, config["action_dim"], config["frameskip"])
+    state = torch.load(export / "weights.pt", weights_only=True)
+    model.load_state_dict(state, strict=True)
+    model = model.double().eval()
+    frames = torch.from_numpy(np.load(fixtures / "frames.npy"))
+    blocks = torch.from_numpy(np.load(fixtures / "blocks.npy"))
+    got = outputs(model, frames, blocks)
+    diffs = {k: (v - torch.from_numpy(np.load(fixtures / f"{k}.npy")).double()).abs().max().item()
+             for k, v in got.items() if not k.startswith("_")}
+    worst = max(diffs.values())
+    print(json.dumps({"strict_load": True, "keys": len(state), "max_abs_diff": diffs}))
+    if worst > 1e-4:
+        sys.exit(f"the export's outputs differ from the fixtures by {worst:.3e}")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", required=True, type=pathlib.Path)
@@ -221,7 +250,11 @@ def main():
     parser.add_argument("--variant", choices=["full", "no-state-token"], default="full")
     parser.add_argument("--weight-std", type=float, default=0.05,
                         help="std of the random weights; at 0.05 the actions move the outputs by ~1%%")
+    parser.add_argument("--check-export", type=pathlib.Path,
+                        help="check a `fastlewm export-lewm` directory against the fixtures in --out")
     args = parser.parse_args()
+    if args.check_export:
+        return check_export(args.check_export, args.out)
 
     check_paper_counts()
     torch.manual_seed(args.seed)

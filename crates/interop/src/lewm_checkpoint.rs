@@ -95,8 +95,7 @@ pub fn checkpoint_config(
             Some(v) => Some(v),
             None => Some(serde_json::json!({"frameskip": frameskip})),
         };
-        model_config_from_release(map, value.as_ref())
-            .map_err(|m| InteropError::file(config.unwrap_or(weights), m))
+        model_config_from_release(map, value.as_ref()).map_err(|m| InteropError::file(config.unwrap_or(weights), m))
     } else {
         let config = config.ok_or_else(|| {
             InteropError::file(

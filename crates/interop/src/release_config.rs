@@ -72,7 +72,10 @@ fn count(config: Option<&Value>, pointers: &[&str]) -> Result<Option<usize>, Str
     match lookup(config, pointers) {
         None => Ok(None),
         Some(x) if x >= 1.0 && x.fract() == 0.0 => Ok(Some(x as usize)),
-        Some(x) => Err(format!("{} is {x}, not a positive integer", pointers[0].trim_start_matches('/'))),
+        Some(x) => Err(format!(
+            "{} is {x}, not a positive integer",
+            pointers[0].trim_start_matches('/')
+        )),
     }
 }
 
@@ -92,7 +95,11 @@ fn heads(total: usize, per: usize, what: &str, field: &str) -> Result<usize, Str
 pub fn model_config_from_release(map: &TensorMap, config: Option<&Value>) -> Result<ModelConfig, String> {
     let (width, three, p, p2) = match shape(map, "encoder.embeddings.patch_embeddings.projection.weight")? {
         [w, c, p, q] => (*w, *c, *p, *q),
-        s => return Err(format!("encoder.embeddings.patch_embeddings.projection.weight has shape {s:?}")),
+        s => {
+            return Err(format!(
+                "encoder.embeddings.patch_embeddings.projection.weight has shape {s:?}"
+            ));
+        }
     };
     if three != 3 || p != p2 {
         return Err(format!(
@@ -119,7 +126,9 @@ pub fn model_config_from_release(map: &TensorMap, config: Option<&Value>) -> Res
     let (projector_hidden, proj_in) = matrix(map, "projector.net.0.weight")?;
     let (d, _) = matrix(map, "projector.net.3.weight")?;
     if proj_in != width {
-        return Err(format!("projector.net.0.weight takes {proj_in} inputs, not the ViT width {width}"));
+        return Err(format!(
+            "projector.net.0.weight takes {proj_in} inputs, not the ViT width {width}"
+        ));
     }
 
     let rel = "action_encoder.impl";
@@ -141,12 +150,34 @@ pub fn model_config_from_release(map: &TensorMap, config: Option<&Value>) -> Res
     let (qkv, _) = matrix(map, &format!("{mixer}.0.attn.to_qkv.weight"))?;
     let prefix_inner = qkv / 3;
     let prefix_heads = match (
-        count(config, &["/action_encoder/transformer_heads", "/wm/action_prefix/transformer_heads"])?,
-        count(config, &["/action_encoder/transformer_dim_head", "/wm/action_prefix/transformer_dim_head"])?,
+        count(
+            config,
+            &[
+                "/action_encoder/transformer_heads",
+                "/wm/action_prefix/transformer_heads",
+            ],
+        )?,
+        count(
+            config,
+            &[
+                "/action_encoder/transformer_dim_head",
+                "/wm/action_prefix/transformer_dim_head",
+            ],
+        )?,
     ) {
         (Some(h), _) => h,
-        (None, Some(dh)) => heads(prefix_inner, dh, "the prefix attention", "action_encoder.transformer_heads")?,
-        (None, None) => heads(prefix_inner, 32, "the prefix attention", "action_encoder.transformer_heads")?,
+        (None, Some(dh)) => heads(
+            prefix_inner,
+            dh,
+            "the prefix attention",
+            "action_encoder.transformer_heads",
+        )?,
+        (None, None) => heads(
+            prefix_inner,
+            32,
+            "the prefix attention",
+            "action_encoder.transformer_heads",
+        )?,
     };
     if !prefix_inner.is_multiple_of(prefix_heads) {
         return Err(format!(
@@ -340,14 +371,23 @@ mod tests {
         let e = model_config_from_release(&release_map(&c), None).unwrap_err();
         assert!(e.contains("encoder.num_attention_heads"), "{e}");
         let v = json!({"release": {"encoder": {"num_attention_heads": 4}}});
-        assert_eq!(model_config_from_release(&release_map(&c), Some(&v)).unwrap().encoder.heads, 4);
+        assert_eq!(
+            model_config_from_release(&release_map(&c), Some(&v))
+                .unwrap()
+                .encoder
+                .heads,
+            4
+        );
         let mut map = release_map(&ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap());
         map.remove("predictor.action_fusion_mlp.0.weight");
         let e = model_config_from_release(&map, None).unwrap_err();
         assert!(e.contains("missing predictor.action_fusion_mlp.0.weight"), "{e}");
         let v = json!({"wm": {"action_frame_skip": 3}});
-        let e = model_config_from_release(&release_map(&ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap()), Some(&v))
-            .unwrap_err();
+        let e = model_config_from_release(
+            &release_map(&ModelConfig::preset("paper", ModelKind::FastLewm, 2).unwrap()),
+            Some(&v),
+        )
+        .unwrap_err();
         assert!(e.contains("frameskip 3"), "{e}");
     }
 

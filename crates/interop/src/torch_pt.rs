@@ -1,8 +1,8 @@
 //! PyTorch `torch.save` files. Reading goes through burn's `pytorch-reader` (no Python, no
 //! code run): state dicts, Lightning checkpoints and whole pickled modules (`torch.save(model)`,
 //! read as the tensors its `state_dict()` would hold) in every container torch has written.
-//! Measured on the Fast-LeWM release's three formats (docs/lewm-interop.md) it reads the same
-//! tensors as the hand-written reader it replaced. Writing emits the zip layout of torch >= 1.6
+//! Measured on the Fast-LeWM release's three formats (docs/lewm-interop.md) it reads what the
+//! hand-written reader it replaced read. Writing emits the zip layout of torch >= 1.6
 //! with a plain `OrderedDict` of tensors, which `torch.load(..., weights_only=True)` accepts.
 
 use std::path::Path;
@@ -46,11 +46,22 @@ pub fn read_pt(path: &Path) -> Result<TensorMap, InteropError> {
     }
     let mut out = TensorMap::new();
     for (key, t) in tensors {
-        let unread = || err(format!("{key} has element type {:?}, which fastlewm does not read", t.dtype()));
+        let unread = || {
+            err(format!(
+                "{key} has element type {:?}, which fastlewm does not read",
+                t.dtype()
+            ))
+        };
         let dtype = element_type(t.dtype()).ok_or_else(unread)?;
         let bytes = t.read().map_err(|e| err(e.to_string()))?;
         let values = decode(dtype, &bytes).ok_or_else(unread)?;
-        out.insert(key, HostTensor { shape: t.shape().to_vec(), values });
+        out.insert(
+            key,
+            HostTensor {
+                shape: t.shape().to_vec(),
+                values,
+            },
+        );
     }
     Ok(out)
 }

@@ -4,14 +4,14 @@
 //! The committed fixtures always run; with a Python that has torch (`FASTLEWM_PYTHON`, else
 //! `python3`) fresh fixtures from another seed run too.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
 use fastlewm_data::ActionStats;
-use fastlewm_data::npy::NpyArray;
 use fastlewm_engine::Engine;
 use fastlewm_interop::tensors::{TensorMap, Values, write_safetensors};
 use fastlewm_interop::{RunContext, export_lewm, import_lewm, lewm_to_ours, read_lewm_config, read_lewm_weights};
@@ -19,24 +19,13 @@ use fastlewm_model::{Dynamics, WorldModel, frames_tensor};
 use fastlewm_plan::cost::{DynamicsTimer, plan_costs};
 use fastlewm_train::RunDir;
 
+use common::{max_abs, npy, python_with, run_script, to_vec};
+
 /// The bound on latents and predictions.
 const TOL: f32 = 1e-4;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lewm_small")
-}
-
-fn npy(dir: &Path, name: &str) -> NpyArray {
-    NpyArray::open(&dir.join(format!("{name}.npy"))).unwrap()
-}
-
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
 fn context(image_size: usize, action_dim: usize) -> RunContext {
@@ -164,54 +153,39 @@ fn committed_fixtures_match_pytorch() {
     }
 }
 
-/// The Python that regenerates fixtures, if it has torch.
-fn torch_python() -> Option<String> {
-    let py = std::env::var("FASTLEWM_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", "import torch, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    ok.then_some(py)
-}
-
 #[test]
 fn fresh_fixtures_match_pytorch_when_torch_is_available() {
-    let Some(py) = torch_python() else {
+    let Some(py) = python_with("torch, numpy") else {
         eprintln!("no Python with torch (set FASTLEWM_PYTHON): only the committed fixtures were compared");
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/make_fixtures.py");
-    let out = Command::new(&py)
-        .arg(&script)
-        .args(["--seed", "7", "--out"])
-        .arg(tmp.path())
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run_script(
+        &py,
+        "make_fixtures.py",
+        &[
+            "--seed".as_ref(),
+            "7".as_ref(),
+            "--out".as_ref(),
+            tmp.path().as_os_str(),
+        ],
+    );
     check_parity(tmp.path());
     // And back: our export loads strictly into the PyTorch model and reproduces its outputs.
     let run = import(tmp.path(), tmp.path());
     let export = tmp.path().join("export");
     export_lewm(&run, &export, false).unwrap();
-    let out = Command::new(&py)
-        .arg(&script)
-        .arg("--check-export")
-        .arg(&export)
-        .arg("--out")
-        .arg(tmp.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_script(
+        &py,
+        "make_fixtures.py",
+        &[
+            "--check-export".as_ref(),
+            export.as_os_str(),
+            "--out".as_ref(),
+            tmp.path().as_os_str(),
+        ],
     );
-    println!(
-        "torch.load of our export: {}",
-        String::from_utf8_lossy(&out.stdout).trim()
-    );
+    println!("torch.load of our export: {out}");
 }
 
 fn lewm_weights() -> TensorMap {
