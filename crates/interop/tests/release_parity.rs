@@ -287,9 +287,11 @@ fn export_gives_back_the_releases_state_dict() {
 
 #[test]
 fn fresh_release_fixtures_match_when_torch_is_available() {
-    let Some(py) = python_with("torch, numpy, transformers") else {
+    // transformers 5.3.0 is the release's pin: newer ones rename the ViT's state-dict keys.
+    let check = "import torch, numpy, transformers; assert transformers.__version__ == '5.3.0'";
+    let Some(py) = python_with(check) else {
         eprintln!(
-            "no Python with torch and transformers (set FASTLEWM_PYTHON): only the committed release fixtures were compared"
+            "no Python with torch and transformers 5.3.0 (set FASTLEWM_PYTHON): only the committed release fixtures were compared"
         );
         return;
     };

@@ -32,12 +32,12 @@ pub fn max_rel(got: &[f32], want: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// `FASTLEWM_PYTHON` (else `python3`) if it can import every module of `modules`
-/// (`"torch, numpy"`).
-pub fn python_with(modules: &str) -> Option<String> {
+/// `FASTLEWM_PYTHON` (else `python3`) if it runs `check` (e.g. `"import torch, numpy"`)
+/// without error.
+pub fn python_with(check: &str) -> Option<String> {
     let py = std::env::var("FASTLEWM_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = Command::new(&py)
-        .args(["-c", &format!("import {modules}")])
+        .args(["-c", check])
         .output()
         .is_ok_and(|o| o.status.success());
     ok.then_some(py)
