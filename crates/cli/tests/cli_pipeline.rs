@@ -268,3 +268,93 @@ fn train_and_eval_reject_bad_input_in_one_line() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["total"], 18_034_478);
 }
+
+/// Flags no run can use: each one line naming the setting, exit 1, nothing written (issue 21
+/// items 3, 5, 6; before: a panic that left `config.json`, or exit 0).
+#[test]
+fn unusable_settings_fail_in_one_line_and_write_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds");
+    let ds_s = ds.to_str().unwrap();
+    assert_eq!(fastlewm(&["collect", "--episodes", "3", "--out", ds_s]).0, 0);
+    let out = tmp.path().join("out");
+    let out_s = out.to_str().unwrap();
+    let train = |flags: &[&str]| {
+        let mut args = vec!["train", "--data", ds_s, "--preset", "tiny", "--out", out_s];
+        args.extend_from_slice(flags);
+        fastlewm(&args)
+    };
+    let cases: [(&[&str], &str); 6] = [
+        (&["--steps", "1", "--batch-size", "0"], "the batch size is 0"),
+        (&["--steps", "1", "--lr", "nan"], "the learning rate is NaN"),
+        (&["--steps", "1", "--lr=-1"], "the learning rate is -1"),
+        (&["--steps", "1", "--val-fraction", "1"], "the validation fraction is 1"),
+        (&["--steps", "0"], "the number of steps is 0"),
+        (
+            &["--steps", "1", "--checkpoint-every", "0"],
+            "the checkpoint interval is 0",
+        ),
+    ];
+    for (flags, want) in cases {
+        let (code, _, err) = train(flags);
+        assert_eq!(code, 1, "{flags:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{flags:?}: {err}");
+        assert!(err.contains(want), "{flags:?}: {err}");
+        assert!(!out.exists(), "{flags:?} wrote {}", out.display());
+    }
+    for (flags, want) in [
+        (["--image-size", "100000"], "frames of 100000 px (30000.0 MB each)"),
+        (["--image-size", "4"], "outside the 8 to 1024 px"),
+        (["--max-steps", "3"], "episodes need at least 26"),
+    ] {
+        let mut args = vec!["collect", "--episodes", "2", "--out", out_s];
+        args.extend_from_slice(&flags);
+        let (code, _, err) = fastlewm(&args);
+        assert_eq!(code, 1, "{flags:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{flags:?}: {err}");
+        assert!(err.contains(want), "{flags:?}: {err}");
+        assert!(!out.exists());
+    }
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let (code, _, err) = fastlewm(&[
+        "train",
+        "--data",
+        ds_s,
+        "--preset",
+        "tiny",
+        "--out",
+        run_s,
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let cases: [(&[&str], &str); 3] = [
+        (&["--episodes", "0"], "0 evaluation episodes"),
+        (&["--beta", "nan"], "the self-consistency weight is NaN"),
+        (&["--beta=-1"], "the self-consistency weight is -1"),
+    ];
+    for (flags, want) in cases {
+        let mut args = vec![
+            "eval",
+            "--run",
+            run_s,
+            "--data",
+            ds_s,
+            "--samples",
+            "10",
+            "--elites",
+            "2",
+        ];
+        args.extend_from_slice(flags);
+        let json = tmp.path().join("eval.json");
+        args.extend_from_slice(&["--out", json.to_str().unwrap()]);
+        let (code, _, err) = fastlewm(&args);
+        assert_eq!(code, 1, "{flags:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{flags:?}: {err}");
+        assert!(err.contains(want), "{flags:?}: {err}");
+        assert!(!json.exists());
+    }
+}

@@ -22,6 +22,15 @@ pub struct CollectConfig {
     pub overwrite: bool,
 }
 
+/// Frame sides `collect` accepts: below 8 px no preset's patch fits; above 1024 px (3 MB a
+/// frame) a dataset of the protocol's size no longer fits a workstation (SWM's frames are 224).
+pub const IMAGE_SIZES: std::ops::RangeInclusive<usize> = 8..=1024;
+
+/// The shortest episode a dataset may hold: the protocol's goal lies
+/// [`GOAL_OFFSET`](crate::protocol::GOAL_OFFSET) steps after its start, which is also longer
+/// than every model's training clip (LeWM: 4 frames, Fast-LeWM: 6, at frameskip 5).
+pub const MIN_EPISODE_STEPS: usize = crate::protocol::GOAL_OFFSET + 1;
+
 /// Episodes simulated in parallel before being written in order.
 const CHUNK: usize = 16;
 
@@ -78,13 +87,32 @@ fn run_episode(cfg: &CollectConfig, e: usize, max_steps: usize) -> Result<Episod
 pub fn collect(cfg: &CollectConfig, mut progress: impl FnMut(usize, usize)) -> Result<Meta, DataError> {
     let probe: Box<dyn Env> = make_env(&cfg.env).map_err(|e| DataError::new(&cfg.out, e.to_string()))?;
     make_policy(&cfg.env, &cfg.policy, 0).map_err(|e| DataError::new(&cfg.out, e.to_string()))?;
-    if cfg.image_size == 0 || cfg.episodes == 0 {
+    if cfg.episodes == 0 {
+        return Err(DataError::new(&cfg.out, "0 episodes: collect at least 1"));
+    }
+    if !IMAGE_SIZES.contains(&cfg.image_size) {
+        let s = cfg.image_size as f64;
         return Err(DataError::new(
             &cfg.out,
-            "image size and episode count must be positive",
+            format!(
+                "frames of {} px ({:.1} MB each) are outside the {} to {} px fastlewm collects",
+                cfg.image_size,
+                s * s * 3.0 / 1e6,
+                IMAGE_SIZES.start(),
+                IMAGE_SIZES.end()
+            ),
         ));
     }
     let max_steps = cfg.max_steps.unwrap_or_else(|| probe.max_episode_steps());
+    if max_steps < MIN_EPISODE_STEPS {
+        return Err(DataError::new(
+            &cfg.out,
+            format!(
+                "episodes of at most {max_steps} steps are too short: the protocol's goal lies {} steps after its start, so episodes need at least {MIN_EPISODE_STEPS}",
+                crate::protocol::GOAL_OFFSET
+            ),
+        ));
+    }
     let spec = DatasetSpec {
         env: cfg.env.clone(),
         image_size: cfg.image_size,

@@ -130,6 +130,12 @@ pub fn evaluate(
     progress: Progress,
     mut on_frame: impl FnMut(usize, &[u8], &[u8]),
 ) -> Result<EvalReport, PlanError> {
+    planner.check()?;
+    if cfg.episodes == 0 {
+        return Err(PlanError::Unsupported(
+            "0 evaluation episodes: a success rate needs at least 1".into(),
+        ));
+    }
     if model.image_size() != ds.image_size() {
         return Err(PlanError::Mismatch(format!(
             "{}: frames are {} px but the model encodes {} px",

@@ -57,6 +57,19 @@ impl Planner {
         }
     }
 
+    /// Refuses a planner no plan can use: the optimiser's own budget check, and a
+    /// self-consistency weight that is not a finite number >= 0.
+    pub fn check(&self) -> Result<(), PlanError> {
+        self.optimiser.check().map_err(PlanError::Unsupported)?;
+        if !(self.beta.is_finite() && self.beta >= 0.0) {
+            return Err(PlanError::Unsupported(format!(
+                "the self-consistency weight is {}: it must be a finite number >= 0",
+                self.beta
+            )));
+        }
+        Ok(())
+    }
+
     /// Action blocks per plan (H).
     pub fn horizon(&self) -> usize {
         self.optimiser.horizon()
@@ -75,7 +88,7 @@ impl Planner {
         goal: &[f32],
         seed: u64,
     ) -> Result<(Vec<Vec<f32>>, PlanTiming), PlanError> {
-        self.optimiser.check().map_err(PlanError::Unsupported)?;
+        self.check()?;
         let a = self.action_dim();
         let block = self.frameskip * a;
         if model.block_dim() != block {

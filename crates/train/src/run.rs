@@ -82,6 +82,53 @@ impl TrainConfig {
         }
     }
 
+    /// Refuses settings no run can use, naming the setting: a batch of 0, a learning rate,
+    /// weight decay or clip that is not a finite number in range, a validation share outside
+    /// [0, 1), zero steps or intervals.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |what: &str, v: String, need: &str| Err(TrainError::Invalid(format!("{what} is {v}: {need}")));
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(
+                "the learning rate",
+                self.lr.to_string(),
+                "it must be a finite number > 0",
+            );
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(
+                "the weight decay",
+                self.weight_decay.to_string(),
+                "it must be a finite number >= 0",
+            );
+        }
+        if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
+            return bad(
+                "the gradient clip",
+                self.grad_clip.to_string(),
+                "it must be a finite number > 0",
+            );
+        }
+        if !(0.0..1.0).contains(&self.val_fraction) {
+            return bad(
+                "the validation fraction",
+                self.val_fraction.to_string(),
+                "it must be in [0, 1)",
+            );
+        }
+        for (what, v) in [
+            ("the batch size", self.batch_size as u64),
+            ("the number of steps", self.total_steps),
+            ("the validation batch count", self.val_batches as u64),
+            ("the log interval", self.log_every),
+            ("the checkpoint interval", self.checkpoint_every),
+        ] {
+            if v == 0 {
+                return bad(what, "0".into(), "it must be at least 1");
+            }
+        }
+        Ok(())
+    }
+
     /// The clip lengths each model's own recipe uses: max-adaptive for Fast-LeWM (the
     /// release's `train.py`), LeWM's fixed window otherwise.
     pub fn with_recipe_clips(mut self, model: &ModelConfig) -> Self {

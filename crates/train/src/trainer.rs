@@ -126,6 +126,7 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
     let run = RunDir::new(out);
     if req.resume {
         let cfg = run.read_config()?;
+        cfg.train.validate().map_err(|e| TrainError::file(&run.config(), e))?;
         check_dataset(ds, &cfg.model)?;
         let state_path = run.resume_state();
         let text = std::fs::read_to_string(&state_path).map_err(|e| TrainError::file(&state_path, e))?;
@@ -133,6 +134,7 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
             serde_json::from_str(&text).map_err(|e| TrainError::file(&state_path, format!("invalid: {e}")))?;
         return Ok((cfg, state.step));
     }
+    req.train.validate()?;
     check_dataset(ds, &req.model)?;
     if out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
         return Err(TrainError::file(

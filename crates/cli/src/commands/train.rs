@@ -127,16 +127,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .map_err(|e: String| anyhow::anyhow!("--clip-lengths: {e}"))?;
     }
     train_cfg.val_fraction = a.val_fraction;
+    train_cfg.lr = a.lr;
+    train_cfg.log_every = a.log_every;
+    train_cfg.checkpoint_every = a.checkpoint_every;
+    train_cfg.val_every = a.val_every;
+    // Every flag checked before the epoch count reads the dataset with them.
+    train_cfg.total_steps = a.steps.unwrap_or(1);
+    train_cfg.validate()?;
     let total = match a.steps {
         Some(s) => s,
         None => fastlewm_train::epoch_steps(&ds, &model, &train_cfg, a.epochs)?,
     };
     anyhow::ensure!(total > 0, "{}: nothing to train on (0 steps)", a.data.display());
     train_cfg.total_steps = total;
-    train_cfg.lr = a.lr;
-    train_cfg.log_every = a.log_every;
-    train_cfg.checkpoint_every = a.checkpoint_every;
-    train_cfg.val_every = a.val_every;
     let req = TrainRequest {
         model,
         train: train_cfg,
