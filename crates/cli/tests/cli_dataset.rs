@@ -55,3 +55,56 @@ fn collect_info_noop_and_their_errors() {
     assert!(err.contains("step_idx.npy: missing column file"), "{err}");
     assert!(!err.contains("panicked"));
 }
+
+/// `--force` replaces only what fastlewm wrote, and no output lands inside an input (issue 21
+/// item 10; before: `collect --force` deleted any directory, `probe --out DATA/meta.json`
+/// overwrote the dataset's metadata).
+#[test]
+fn force_replaces_only_fastlewm_outputs_and_outputs_stay_outside_inputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mine = tmp.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("notes.txt"), "not fastlewm's").unwrap();
+    let mine_s = mine.to_str().unwrap();
+    let collect = |out: &str| {
+        fastlewm(&[
+            "collect",
+            "--episodes",
+            "2",
+            "--image-size",
+            "32",
+            "--out",
+            out,
+            "--force",
+        ])
+    };
+    let (code, _, err) = collect(mine_s);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("not a fastlewm dataset") && err.contains("notes.txt"),
+        "{err}"
+    );
+    assert!(mine.join("notes.txt").is_file());
+    // A dataset is replaced, as is an empty directory.
+    let ds = tmp.path().join("ds");
+    let ds_s = ds.to_str().unwrap();
+    assert_eq!(collect(ds_s).0, 0);
+    assert_eq!(collect(ds_s).0, 0);
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert_eq!(collect(empty.to_str().unwrap()).0, 0);
+
+    let meta = std::fs::read(ds.join("meta.json")).unwrap();
+    for args in [
+        vec!["eval", "--run", "r", "--data", ds_s, "--out", "X/meta.json"],
+        vec!["openloop", "--run", "r", "--data", ds_s, "--out", "X/ol"],
+    ] {
+        let args: Vec<String> = args.iter().map(|a| a.replace('X', ds_s)).collect();
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (code, _, err) = fastlewm(&args);
+        assert_eq!(code, 1, "{err}");
+        assert!(err.contains("lies inside the input"), "{err}");
+    }
+    assert_eq!(std::fs::read(ds.join("meta.json")).unwrap(), meta);
+}

@@ -11,6 +11,7 @@ mod meta;
 mod normalise;
 pub mod npy;
 mod protocol;
+pub mod replace;
 mod summary;
 pub mod writer;
 

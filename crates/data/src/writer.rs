@@ -49,9 +49,7 @@ pub struct DatasetSpec {
 
 impl DatasetWriter {
     pub fn create(out: &Path, spec: DatasetSpec, overwrite: bool) -> Result<Self, DataError> {
-        if out.exists() && !overwrite {
-            return Err(DataError::new(out, "already exists (pass --force to replace it)"));
-        }
+        crate::replace::check_replaceable(out, crate::replace::Output::Dataset, overwrite)?;
         let name = out
             .file_name()
             .ok_or_else(|| DataError::new(out, "not a directory name"))?;

@@ -352,6 +352,20 @@ pub fn export_h5(ds: &Dataset, out: &Path, force: bool, progress: &mut dyn FnMut
     if out.exists() && !force {
         return Err(InteropError::file(out, "already exists (pass --force to replace it)"));
     }
+    // --force replaces an HDF5 file only (its signature), never another file or a directory.
+    if out.exists() {
+        let mut head = [0u8; 8];
+        let is_h5 = std::fs::File::open(out)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok()
+            && head == *b"\x89HDF\r\n\x1a\n";
+        if !is_h5 {
+            return Err(InteropError::file(
+                out,
+                "is not an HDF5 file: --force replaces only an HDF5 file, choose another --out",
+            ));
+        }
+    }
     let (n, s) = (ds.len(), ds.image_size());
     if n == 0 {
         return Err(InteropError::file(&ds.dir, "dataset has no rows"));

@@ -10,6 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use fastlewm_data::ActionStats;
+use fastlewm_data::replace::{Output, check_replaceable};
 use fastlewm_model::{ModelConfig, WorldModel};
 use fastlewm_train::run::RUN_FORMAT_VERSION;
 use fastlewm_train::{RunConfig, RunDir, TrainConfig, cpu_device};
@@ -205,10 +206,9 @@ struct Staging {
 }
 
 impl Staging {
-    fn new(out: &Path, force: bool) -> Result<Self, InteropError> {
-        if out.exists() && !force {
-            return Err(InteropError::file(out, "already exists (pass --force to replace it)"));
-        }
+    /// `kind`: what `out` must already be for `force` to replace it.
+    fn new(out: &Path, force: bool, kind: Output) -> Result<Self, InteropError> {
+        check_replaceable(out, kind, force)?;
         let name = out
             .file_name()
             .ok_or_else(|| InteropError::file(out, "not a directory name"))?;
@@ -282,7 +282,7 @@ pub fn import_lewm(
         ));
     }
     let ours = lewm_to_ours(&map, &model, weights)?;
-    let staging = Staging::new(out, force)?;
+    let staging = Staging::new(out, force, Output::Run)?;
     let run = RunDir::new(&staging.tmp);
     write_safetensors(&run.weights(), &ours)?;
     WorldModel::load(&model, &run.weights(), &cpu_device())?;
@@ -296,6 +296,7 @@ pub fn import_lewm(
         action_dim: ctx.action_stats.dim(),
         action_stats: ctx.action_stats.clone(),
         dataset: ctx.dataset.clone(),
+        dataset_digest: None,
         train,
         created_by: format!(
             "fastlewm {} import-lewm {}",
@@ -325,7 +326,7 @@ pub fn export_lewm(run_dir: &Path, out: &Path, force: bool) -> Result<RunConfig,
     .map_err(|m| InteropError::file(&run.config(), m))?;
     let ours = read_safetensors(&run.weights())?;
     let lewm = ours_to_lewm(&ours, &rc.model, &run.weights())?;
-    let staging = Staging::new(out, force)?;
+    let staging = Staging::new(out, force, Output::Export(&EXPORT_FILES))?;
     write_pt(&staging.tmp.join(EXPORT_FILES[0]), &lewm)?;
     write_safetensors(&staging.tmp.join(EXPORT_FILES[1]), &lewm)?;
     let json = |v: &serde_json::Value| serde_json::to_string_pretty(v).expect("json serialises") + "\n";

@@ -111,6 +111,7 @@ fn write_run(dir: &Path, config: &ModelConfig, seed: u64) {
             std: vec![1.0; config.action_dim],
         },
         dataset: "torch-reference fixtures (random weights)".into(),
+        dataset_digest: None,
         train: TrainConfig::paper_defaults(4, 0, seed),
         created_by: "crates/interop/tests/torch_reference.rs".into(),
     })

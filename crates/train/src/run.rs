@@ -151,8 +151,26 @@ pub struct RunConfig {
     /// Statistics the actions were z-scored with; planning de-normalises with them.
     pub action_stats: ActionStats,
     pub dataset: String,
+    /// Fingerprint of the dataset's metadata, so a resume on other data is refused (absent in
+    /// imported runs and runs written before it was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_digest: Option<u64>,
     pub train: TrainConfig,
     pub created_by: String,
+}
+
+impl RunConfig {
+    /// FNV-1a of the config's JSON: what a checkpoint names its run by.
+    pub fn digest(&self) -> u64 {
+        fnv1a(serde_json::to_string(self).expect("a run config serialises").as_bytes())
+    }
+}
+
+/// 64-bit FNV-1a: a fingerprint (not a security hash) of configs and metadata.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 /// Paths inside a run directory.
@@ -236,4 +254,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
 pub struct ResumeState {
     /// Optimizer steps completed.
     pub step: u64,
+    /// [`RunConfig::digest`] of the run that wrote it, so a `resume/` copied from another run
+    /// is refused (absent in runs written before it was kept).
+    #[serde(default)]
+    pub config_digest: Option<u64>,
 }

@@ -122,16 +122,53 @@ fn check_dataset(ds: &Dataset, model: &ModelConfig) -> Result<(), TrainError> {
 
 /// Creates the run directory (or reopens it for `--resume`) and returns its config and the
 /// step to start from.
+/// On resume, `ds` must be the dataset the run trained on (by its metadata, wherever it now
+/// lies), not merely one that fits the model: continuing on other data would silently change
+/// the run. Runs written before the digest was kept are not checked.
+fn check_same_dataset(ds: &Dataset, cfg: &RunConfig) -> Result<(), TrainError> {
+    if cfg.dataset_digest.is_some_and(|d| d != dataset_digest(ds)) {
+        return Err(TrainError::file(
+            &ds.dir,
+            format!(
+                "is not the dataset this run trained on ({}): resume with that --data",
+                cfg.dataset
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// FNV-1a of a dataset's metadata (env, policy, seed, sizes, counts).
+pub fn dataset_digest(ds: &Dataset) -> u64 {
+    crate::run::fnv1a(serde_json::to_string(&ds.meta).expect("meta serialises").as_bytes())
+}
+
 fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfig, u64), TrainError> {
     let run = RunDir::new(out);
     if req.resume {
         let cfg = run.read_config()?;
         cfg.train.validate().map_err(|e| TrainError::file(&run.config(), e))?;
         check_dataset(ds, &cfg.model)?;
+        check_same_dataset(ds, &cfg)?;
         let state_path = run.resume_state();
         let text = std::fs::read_to_string(&state_path).map_err(|e| TrainError::file(&state_path, e))?;
         let state: ResumeState =
             serde_json::from_str(&text).map_err(|e| TrainError::file(&state_path, format!("invalid: {e}")))?;
+        if state.step > cfg.train.total_steps {
+            return Err(TrainError::file(
+                &state_path,
+                format!(
+                    "says step {} of a run of {} steps: not this run's checkpoint",
+                    state.step, cfg.train.total_steps
+                ),
+            ));
+        }
+        if state.config_digest.is_some_and(|d| d != cfg.digest()) {
+            return Err(TrainError::file(
+                &state_path,
+                "was written by a run with another config.json: not this run's checkpoint",
+            ));
+        }
         return Ok((cfg, state.step));
     }
     req.train.validate()?;
@@ -151,6 +188,7 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
         action_dim: ds.action_dim(),
         action_stats: ds.action_stats()?,
         dataset: ds.dir.display().to_string(),
+        dataset_digest: Some(dataset_digest(ds)),
         train: req.train.clone(),
         created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
     };
@@ -213,7 +251,13 @@ pub fn train_step(
 
 /// Writes weights, the resumable state and the step, replacing the previous checkpoint only
 /// once the new one is complete.
-fn checkpoint(run: &RunDir, model: &WorldModel, optim: &ModuleOptimizer, step: u64) -> Result<(), TrainError> {
+fn checkpoint(
+    run: &RunDir,
+    model: &WorldModel,
+    optim: &ModuleOptimizer,
+    step: u64,
+    config_digest: u64,
+) -> Result<(), TrainError> {
     let fresh = run.root.join("resume.tmp");
     let _ = std::fs::remove_dir_all(&fresh);
     std::fs::create_dir_all(&fresh).map_err(|e| TrainError::file(&fresh, e))?;
@@ -227,7 +271,12 @@ fn checkpoint(run: &RunDir, model: &WorldModel, optim: &ModuleOptimizer, step: u
         .map_err(|e| TrainError::file(&fresh.join("optimizer.bpk"), e))?;
     write_atomic(
         &fresh.join("state.json"),
-        serde_json::to_string(&ResumeState { step }).expect("json").as_bytes(),
+        serde_json::to_string(&ResumeState {
+            step,
+            config_digest: Some(config_digest),
+        })
+        .expect("json")
+        .as_bytes(),
     )?;
     model.save(&run.weights())?;
     let old = run.root.join("resume.old");
@@ -448,7 +497,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
             last_val = Some(v);
         }
         if done % t.checkpoint_every.max(1) == 0 || done == end {
-            checkpoint(&run, &model, &optim, done)?;
+            checkpoint(&run, &model, &optim, done, cfg.digest())?;
             last_checkpoint = done;
             obs.checkpoint(done);
         }

@@ -235,3 +235,61 @@ fn runs_of_the_paper_text_fast_lewm_are_refused_by_name() {
         "{e}"
     );
 }
+
+/// A resume must continue this run on its own data (issue 21 item 4; before: `--resume` on
+/// another dataset trained on it, and a `resume/` of another run or a step past the end was
+/// taken as is).
+#[test]
+fn resume_refuses_other_data_and_foreign_checkpoints() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
+    let other_dir = tmp.path().join("other");
+    std::fs::create_dir(&other_dir).unwrap();
+    let other = Dataset::open(&dataset(&other_dir, 31, 64)).unwrap();
+    let mut req = request(ModelKind::Lewm, 4, 2, 1e-3);
+    req.train.checkpoint_every = 1;
+    let run = tmp.path().join("run");
+    train(
+        &run,
+        &ds,
+        &TrainRequest {
+            stop_after: Some(1),
+            ..req.clone()
+        },
+        &mut Silent,
+    )
+    .unwrap();
+    let resume = TrainRequest {
+        resume: true,
+        ..req.clone()
+    };
+    let e = train(&run, &other, &resume, &mut Silent).unwrap_err().to_string();
+    assert!(e.contains("is not the dataset this run trained on"), "{e}");
+    // The same dataset moved elsewhere is still this run's.
+    let moved = tmp.path().join("moved");
+    std::fs::rename(&ds.dir, &moved).unwrap();
+    let ds = Dataset::open(&moved).unwrap();
+    // A resume/ copied from another run (another seed: another config).
+    let foreign = tmp.path().join("foreign");
+    let mut other_req = req.clone();
+    other_req.train.seed = 99;
+    train(
+        &foreign,
+        &ds,
+        &TrainRequest {
+            stop_after: Some(1),
+            ..other_req
+        },
+        &mut Silent,
+    )
+    .unwrap();
+    let mine = std::fs::read(run.join("resume/state.json")).unwrap();
+    std::fs::copy(foreign.join("resume/state.json"), run.join("resume/state.json")).unwrap();
+    let e = train(&run, &ds, &resume, &mut Silent).unwrap_err().to_string();
+    assert!(e.contains("another config.json"), "{e}");
+    std::fs::write(run.join("resume/state.json"), r#"{"step": 999}"#).unwrap();
+    let e = train(&run, &ds, &resume, &mut Silent).unwrap_err().to_string();
+    assert!(e.contains("says step 999 of a run of 4 steps"), "{e}");
+    std::fs::write(run.join("resume/state.json"), mine).unwrap();
+    assert_eq!(train(&run, &ds, &resume, &mut Silent).unwrap().steps, 4);
+}

@@ -67,6 +67,8 @@ fn frames_of(ds: &Dataset, rows: &[usize]) -> Vec<u8> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    let inputs: Vec<&std::path::Path> = a.run.iter().map(|r| r.as_path()).chain([a.data.as_path()]).collect();
+    fastlewm_data::replace::check_outside(&a.out, &inputs)?;
     let ds = Dataset::open(&a.data)?;
     let s = ds.image_size();
     DecoderConfig::new(1, s).map_err(|e| anyhow::anyhow!("{}: {e}", a.data.display()))?;

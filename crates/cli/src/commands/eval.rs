@@ -127,6 +127,9 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(out) = &a.out {
+        fastlewm_data::replace::check_outside(out, &[&a.run, &a.data])?;
+    }
     if a.seeds.is_empty() {
         let report = evaluate_run(&a)?;
         print!("{}", markdown_table(std::slice::from_ref(&report)));

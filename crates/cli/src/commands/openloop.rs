@@ -27,6 +27,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    let inputs: Vec<&std::path::Path> = a.run.iter().map(|r| r.as_path()).chain([a.data.as_path()]).collect();
+    fastlewm_data::replace::check_outside(&a.out, &inputs)?;
     let ds = Dataset::open(&a.data)?;
     let mut curves = Vec::new();
     let mut starts = Vec::new();

@@ -80,6 +80,9 @@ fn rows_of(ds: &Dataset, episodes: &[usize], max: usize, seed: u64) -> Vec<usize
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(out) = &a.out {
+        fastlewm_data::replace::check_outside(out, &[&a.run, &a.data])?;
+    }
     let ds = Dataset::open(&a.data)?;
     let props = properties(&ds.meta.env).map_err(|e| anyhow::anyhow!("{}: {e}", a.data.display()))?;
     anyhow::ensure!(
