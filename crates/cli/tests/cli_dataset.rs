@@ -108,3 +108,47 @@ fn force_replaces_only_fastlewm_outputs_and_outputs_stay_outside_inputs() {
     }
     assert_eq!(std::fs::read(ds.join("meta.json")).unwrap(), meta);
 }
+
+/// A dataset's metadata is checked once at open, so no later index is out of range (issue 21
+/// items 3 and 5; before: an unknown env or `state_columns: []` read fine and panicked later,
+/// a column name could point outside the dataset).
+#[test]
+fn bad_metadata_is_refused_at_open_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds");
+    let ds_s = ds.to_str().unwrap();
+    assert_eq!(
+        fastlewm(&["collect", "--episodes", "2", "--image-size", "32", "--out", ds_s]).0,
+        0
+    );
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("meta.json")).unwrap()).unwrap();
+    let cases: [(&str, serde_json::Value, &str); 5] = [
+        ("/env", "mars".into(), "unknown environment"),
+        ("/action_dim", 0.into(), "must both be at least 1"),
+        ("/action_dim", 3.into(), "two-room takes 2-d actions"),
+        (
+            "/state_columns/0/name",
+            "../../etc/passwd".into(),
+            "not a plain file name",
+        ),
+        ("/state_columns/0/name", "pixels".into(), "named twice"),
+    ];
+    for (pointer, value, want) in cases {
+        let mut m = meta.clone();
+        *m.pointer_mut(pointer).unwrap() = value;
+        std::fs::write(ds.join("meta.json"), m.to_string()).unwrap();
+        let (code, _, err) = fastlewm(&["dataset", "info", ds_s]);
+        assert_eq!(code, 1, "{pointer}: {err}");
+        assert_eq!(err.lines().count(), 1, "{pointer}: {err}");
+        assert!(err.contains("meta.json") && err.contains(want), "{pointer}: {err}");
+    }
+    // No state columns: the dataset opens (it could train) but cannot set the env to a row.
+    let mut m = meta.clone();
+    m["state_columns"] = serde_json::json!([]);
+    std::fs::write(ds.join("meta.json"), m.to_string()).unwrap();
+    assert_eq!(fastlewm(&["dataset", "info", ds_s]).0, 0);
+    let (code, _, err) = fastlewm(&["dataset", "noop", ds_s]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("needs its state columns"), "{err}");
+}

@@ -358,3 +358,59 @@ fn unusable_settings_fail_in_one_line_and_write_nothing() {
         assert!(!json.exists());
     }
 }
+
+/// Weights holding a NaN are refused at load, naming the tensor (issue 21 item 5; before:
+/// `eval` planned with NaN latents and reported 0% with exit 0).
+#[test]
+fn damaged_weights_are_refused_at_load() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds");
+    let ds_s = ds.to_str().unwrap();
+    assert_eq!(fastlewm(&["collect", "--episodes", "3", "--out", ds_s]).0, 0);
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let (code, _, err) = fastlewm(&[
+        "train",
+        "--data",
+        ds_s,
+        "--preset",
+        "tiny",
+        "--out",
+        run_s,
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // One NaN written over the first value of one tensor, as a bit flip would.
+    let path = run.join("model.safetensors");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let (name, info) = header
+        .as_object()
+        .unwrap()
+        .iter()
+        .find(|(k, v)| *k != "__metadata__" && v["dtype"] == "F32")
+        .unwrap();
+    let at = 8 + n + info["data_offsets"][0].as_u64().unwrap() as usize;
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&path, bytes).unwrap();
+    let (code, _, err) = fastlewm(&[
+        "eval",
+        "--run",
+        run_s,
+        "--data",
+        ds_s,
+        "--episodes",
+        "1",
+        "--samples",
+        "10",
+        "--elites",
+        "2",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("holds a NaN or an infinity"), "{name}: {err}");
+}

@@ -8,6 +8,17 @@ use crate::DataError;
 pub const FORMAT_VERSION: u32 = 1;
 pub const META_FILE: &str = "meta.json";
 
+/// The columns every dataset has; no state column may take their names.
+const CORE_COLUMNS: [&str; 7] = [
+    "pixels",
+    "action",
+    "ep_idx",
+    "episode_idx",
+    "step_idx",
+    "ep_offset",
+    "ep_len",
+];
+
 /// One state column of the dataset (e.g. `proprio`, width 2).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct StateColumnMeta {
@@ -55,7 +66,68 @@ impl Meta {
                 ));
             }
         }
-        serde_json::from_value(value).map_err(|e| DataError::new(&path, format!("invalid metadata: {e}")))
+        let meta: Meta =
+            serde_json::from_value(value).map_err(|e| DataError::new(&path, format!("invalid metadata: {e}")))?;
+        meta.validate().map_err(|m| DataError::new(&path, m))?;
+        Ok(meta)
+    }
+
+    /// What the rest of fastlewm relies on, checked once at open so that no later index can
+    /// be out of range: a known env, positive sizes, the env's action dim, and state columns
+    /// that are plain file names inside the dataset.
+    pub fn validate(&self) -> Result<(), String> {
+        let env = fastlewm_env::make_env(&self.env).map_err(|e| e.to_string())?;
+        if self.image_size == 0 || self.action_dim == 0 {
+            return Err(format!(
+                "image size {} and action dim {} must both be at least 1",
+                self.image_size, self.action_dim
+            ));
+        }
+        if self.action_dim != env.action_dim() {
+            return Err(format!(
+                "action dim {}, but {} takes {}-d actions",
+                self.action_dim,
+                self.env,
+                env.action_dim()
+            ));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for c in &self.state_columns {
+            let plain = !c.name.is_empty()
+                && !c.name.starts_with('.')
+                && c.name
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || "_-.".contains(ch));
+            if !plain {
+                return Err(format!(
+                    "state column name {:?} is not a plain file name (letters, digits, _ - .)",
+                    c.name
+                ));
+            }
+            if CORE_COLUMNS.contains(&c.name.as_str()) || !seen.insert(c.name.as_str()) {
+                return Err(format!("state column {:?} is named twice", c.name));
+            }
+            if c.width == 0 {
+                return Err(format!("state column {:?} has width 0", c.name));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the state columns are the env's state (its columns, in order), which setting an
+    /// env to a dataset row needs (evaluation, the do-nothing share); an imported dataset may
+    /// carry other per-row columns and still train.
+    pub fn check_env_states(&self) -> Result<(), String> {
+        let env = fastlewm_env::make_env(&self.env).map_err(|e| e.to_string())?;
+        let want: Vec<(&str, usize)> = env.state_columns().iter().map(|c| (c.name, c.width)).collect();
+        let have: Vec<(&str, usize)> = self.state_columns.iter().map(|c| (c.name.as_str(), c.width)).collect();
+        if have != want {
+            return Err(format!(
+                "state columns {have:?}, but setting {} to a row needs its state columns {want:?}",
+                self.env
+            ));
+        }
+        Ok(())
     }
 
     pub fn write(&self, dir: &Path) -> Result<(), DataError> {

@@ -95,3 +95,40 @@ impl std::fmt::Display for ParameterCounts {
         write!(f, "{:>16} {:>12}", "total", self.total)
     }
 }
+
+/// Finds the first parameter or buffer holding a NaN or an infinity.
+struct NonFinite {
+    path: Vec<String>,
+    found: Option<String>,
+}
+
+impl ModuleVisitor for NonFinite {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if self.found.is_none() {
+            let v = param.val();
+            let bad = v.clone().is_nan().any().into_scalar::<bool>() || v.is_inf().any().into_scalar::<bool>();
+            if bad {
+                self.found = Some(self.path.join("."));
+            }
+        }
+    }
+}
+
+/// The path of the first float tensor of `module` (parameters and BatchNorm statistics) that
+/// holds a NaN or an infinity, if any.
+pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
+    let mut visitor = NonFinite {
+        path: Vec::new(),
+        found: None,
+    };
+    module.visit(&mut visitor);
+    visitor.found
+}

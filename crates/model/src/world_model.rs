@@ -335,6 +335,13 @@ impl WorldModel {
                 result.unused.iter().take(5).collect::<Vec<_>>()
             )));
         }
+        // A bit flip or a diverged save would make every latent NaN, and a plan of NaN costs
+        // still "succeeds" or fails silently: refuse such weights here, once.
+        if let Some(param) = crate::params::first_non_finite(&model) {
+            return Err(err(format!(
+                "{param} holds a NaN or an infinity: the weights are damaged"
+            )));
+        }
         Ok(model)
     }
 }

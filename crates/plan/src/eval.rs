@@ -131,6 +131,9 @@ pub fn evaluate(
     mut on_frame: impl FnMut(usize, &[u8], &[u8]),
 ) -> Result<EvalReport, PlanError> {
     planner.check()?;
+    ds.meta
+        .check_env_states()
+        .map_err(|m| PlanError::Mismatch(format!("{}: {m}", ds.dir.join("meta.json").display())))?;
     if cfg.episodes == 0 {
         return Err(PlanError::Unsupported(
             "0 evaluation episodes: a success rate needs at least 1".into(),

@@ -100,6 +100,13 @@ impl Planner {
         }
         let t0 = Instant::now();
         let z0 = model.encode(frame, 1)?;
+        // No success rate from a model whose latents are not numbers: every cost would be NaN.
+        if !z0.iter().chain(goal).all(|v| v.is_finite()) {
+            return Err(PlanError::Mismatch(
+                "the model's latent of the frame or the goal is not finite (NaN or infinite): the weights or the frames are damaged"
+                    .into(),
+            ));
+        }
         let mut timer = DynamicsTimer::default();
         let mut failure = None;
         let horizon = self.horizon();

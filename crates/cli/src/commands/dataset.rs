@@ -34,6 +34,9 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             let ds = Dataset::open(&dir)?;
             let env =
                 make_env(&ds.meta.env).map_err(|e| anyhow::anyhow!("{}: {e}", dir.join("meta.json").display()))?;
+            ds.meta
+                .check_env_states()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join("meta.json").display()))?;
             let (solved, total) = noop_share(&ds, |s, g| env.is_success(s, g));
             anyhow::ensure!(
                 total > 0,
