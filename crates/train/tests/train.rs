@@ -241,6 +241,8 @@ fn runs_of_the_paper_text_fast_lewm_are_refused_by_name() {
 /// taken as is).
 #[test]
 fn resume_refuses_other_data_and_foreign_checkpoints() {
+    // Trains: must not overlap `resume_continues_exactly` (see SERIAL).
+    let _guard = serial();
     let tmp = tempfile::tempdir().unwrap();
     let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
     let other_dir = tmp.path().join("other");
