@@ -7,7 +7,8 @@ use fastlewm_model::{ModelConfig, ModelKind};
 use fastlewm_train::*;
 
 /// burn-flex reductions depend on how the thread pool splits work, so runs that must agree
-/// bit for bit (resume) do not overlap with other training tests.
+/// bit for bit (resume) do not overlap with other training tests: every test that trains
+/// takes this lock.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -170,6 +171,7 @@ fn resume_continues_exactly() {
 
 #[test]
 fn bad_inputs_are_clear_errors() {
+    let _guard = serial();
     let tmp = tempfile::tempdir().unwrap();
     let ds32 = Dataset::open(&dataset(tmp.path(), 4, 32)).unwrap();
     let req = request(ModelKind::FastLewm, 2, 2, 1e-3);
@@ -210,6 +212,7 @@ fn bad_inputs_are_clear_errors() {
 
 #[test]
 fn a_diverging_run_stops_with_the_last_checkpoint_intact() {
+    let _guard = serial();
     let tmp = tempfile::tempdir().unwrap();
     let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
     let mut req = request(ModelKind::FastLewm, 100, 4, 1e30);
