@@ -82,6 +82,14 @@ pub trait Env: Send {
     fn goal_state(&self) -> Vec<f32>;
     /// Replaces the episode's goal.
     fn set_goal_state(&mut self, goal: &[f32]) -> Result<(), EnvError>;
+    /// Starts an episode at `start` with goal `goal`, as the original's `reset` with both given
+    /// as options does (evaluation starts episodes this way). By default a reset followed by
+    /// both setters; envs whose original carries hidden state through the reset override it.
+    fn reset_to(&mut self, start: &[f32], goal: &[f32]) -> Result<(), EnvError> {
+        self.reset(0);
+        self.set_state(start)?;
+        self.set_goal_state(goal)
+    }
     /// Advances one env step with a primitive action of length `action_dim()`.
     fn step(&mut self, action: &[f32]) -> Result<StepInfo, EnvError>;
     /// Draws the current state into `img` at its size.

@@ -43,8 +43,8 @@ pub const BLOCK_MASS: f64 = 1.0;
 /// 2 x (120^2 + 30^2) / 12 + 2 x 15^2 = 3000.
 pub const BLOCK_INERTIA: f64 = 3000.0;
 /// Centre of gravity in the block's local frame: the *mean* of the two parts' centroids
-/// ((0, 15) and (0, 75)), as SWM sets it, not the area-weighted centroid.
-pub const BLOCK_COG: [f64; 2] = [0.0, 37.5];
+/// ((0, 15) and (0, 75)), as SWM's `add_tee` sets it, not the area-weighted centroid (0, 37.5).
+pub const BLOCK_COG: [f64; 2] = [0.0, 45.0];
 /// The T's two boxes in the local frame, `[x0, y0, x1, y1]`: a 120x30 bar over a 30x90 stem.
 pub const BLOCK_PARTS: [[f64; 4]; 2] = [[-60.0, 0.0, 60.0, 30.0], [-15.0, 30.0, 15.0, 120.0]];
 /// The goal T drawn in every frame: origin (256, 256), angle pi/4.
@@ -173,10 +173,29 @@ impl PushT {
 
     /// SWM's `_set_state`: agent velocity and position, block angle then position, then one
     /// physics step of `DT` "to take effect" (so the agent moves by `v * DT` and overlaps are
-    /// resolved). The block's hidden velocity is zeroed first, as in a freshly built space.
+    /// resolved). As in SWM's pymunk space, the block's hidden velocities and the contact
+    /// cache carry over from before (see [`PushT::reset_to_f64`] for a fresh space).
     pub fn set_state_f64(&mut self, s: [f64; STATE_DIM]) {
-        self.scene = Scene::new([s[0], s[1]], [s[5], s[6]], [s[2], s[3]], s[4]);
+        let fresh = Scene::new([s[0], s[1]], [s[5], s[6]], [s[2], s[3]], s[4]);
+        self.scene = Scene {
+            block_vel: self.scene.block_vel,
+            block_omega: self.scene.block_omega,
+            block_bias_vel: self.scene.block_bias_vel,
+            block_bias_omega: self.scene.block_bias_omega,
+            cached: std::mem::take(&mut self.scene.cached),
+            ..fresh
+        };
         self.scene.space_step(DT);
+    }
+
+    /// SWM's `reset` with `options = {state, goal_state}`: a fresh space, `_set_state(goal)`,
+    /// then `_set_state(start)`; so whatever the goal pose's step left in the block (a push
+    /// where the goal's agent overlaps it) acts on the start, as in the original.
+    pub fn reset_to_f64(&mut self, start: [f64; STATE_DIM], goal: [f64; STATE_DIM]) {
+        self.scene = Scene::new([0.0; 2], [0.0; 2], [0.0; 2], 0.0);
+        self.set_state_f64(goal);
+        self.set_state_f64(start);
+        self.goal = goal;
     }
 
     fn sample_pose(rng: &mut ChaCha8Rng) -> [f64; STATE_DIM] {
@@ -211,13 +230,19 @@ impl Env for PushT {
         EPISODE_STEPS
     }
 
-    /// SWM's reset: the start and the goal are drawn from the same variation ranges; the
-    /// goal is kept as drawn, the start goes through `set_state`.
+    /// SWM's reset: the start and the goal are drawn from the same variation ranges, then set
+    /// as [`PushT::reset_to_f64`] does.
     fn reset(&mut self, seed: u64) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let start = Self::sample_pose(&mut rng);
-        self.goal = Self::sample_pose(&mut rng);
-        self.set_state_f64(start);
+        let goal = Self::sample_pose(&mut rng);
+        self.reset_to_f64(start, goal);
+    }
+
+    fn reset_to(&mut self, start: &[f32], goal: &[f32]) -> Result<(), EnvError> {
+        let (start, goal) = (check_state(start, "state")?, check_state(goal, "goal state")?);
+        self.reset_to_f64(start, goal);
+        Ok(())
     }
 
     fn state(&self) -> Vec<f32> {

@@ -81,9 +81,7 @@ pub struct EvalReport {
 
 /// Sets `env` to the pair's start state with the goal row's state as goal.
 fn prepare(env: &mut dyn Env, ds: &Dataset, pair: EvalPair) -> Result<(), PlanError> {
-    env.reset(0);
-    env.set_state(&ds.state(pair.start))?;
-    env.set_goal_state(&ds.state(pair.goal))?;
+    env.reset_to(&ds.state(pair.start), &ds.state(pair.goal))?;
     Ok(())
 }
 

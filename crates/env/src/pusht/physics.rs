@@ -9,10 +9,14 @@
 //! express "stops the moment contact ends" exactly, while the scene here is one kinematic
 //! circle, one two-box body and four axis-aligned walls, so the narrow phase is a few lines.
 //!
-//! One [`Scene::space_step`] follows Chipmunk's order: integrate positions with the current
-//! velocities (plus bias velocities, then reset), detect contacts at the new positions, zero
-//! the block's velocity (damping 0), solve the contacts. The agent is kinematic (infinite
-//! mass, its velocity set by the PD rule) and never touches the static walls.
+//! One [`Scene::space_step`] follows Chipmunk's `cpSpaceStep`: integrate positions with the
+//! current velocities plus the bias velocities of the last solve (then drop those), detect
+//! contacts at the new positions, zero the block's velocity (damping 0), apply the impulses
+//! cached from the last step to contacts that persist (warm start), then run the sequential
+//! impulses. The agent is kinematic (infinite mass, its velocity set by the PD rule) and never
+//! touches the static walls. What is not reproduced: the order in which Chipmunk's spatial
+//! index hands over simultaneous contacts (sequential impulses depend on it when several
+//! touch at once); `tests/replay_reference.rs` bounds the resulting difference.
 
 use super::{
     AGENT_RADIUS, BLOCK_COG, BLOCK_INERTIA, BLOCK_MASS, BLOCK_PARTS, DT, KP, KV, SUBSTEPS, WALL_HI, WALL_LO,
@@ -41,9 +45,29 @@ fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
+/// Which pair of features touches: Chipmunk's arbiter (shape pair) and contact hash in one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ContactId {
+    /// The agent circle against part `0` of the T (one contact per pair).
+    Agent(usize),
+    /// Corner `1` of part `0` against wall `2`.
+    Wall(usize, usize, usize),
+}
+
+impl ContactId {
+    /// The arbiter: contacts of one shape pair share it (walls: part and wall, any corner).
+    fn arbiter(self) -> ContactId {
+        match self {
+            ContactId::Wall(part, _, wall) => ContactId::Wall(part, 0, wall),
+            agent => agent,
+        }
+    }
+}
+
 /// One contact acting on the block.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Contact {
+    id: ContactId,
     /// Contact point relative to the block's centre of gravity (world axes).
     r: [f64; 2],
     /// Unit direction in which the block must move to separate.
@@ -62,9 +86,16 @@ pub struct Scene {
     /// World position of the block's centre of gravity (not its origin; see [`Scene::block_origin`]).
     pub block_cog: [f64; 2],
     pub block_angle: f64,
-    /// The block's velocity from the last contact solve (hidden state, zeroed by `set_state`).
+    /// The block's velocity from the last contact solve (hidden state, as in pymunk's body).
     pub block_vel: [f64; 2],
     pub block_omega: f64,
+    /// Position-correction (bias) velocities of the last solve, applied at the next position
+    /// update and then dropped, as Chipmunk does (hidden state).
+    pub block_bias_vel: [f64; 2],
+    pub block_bias_omega: f64,
+    /// The accumulated normal impulse of every contact of the last step (Chipmunk's `jnAcc`),
+    /// for the warm start of contacts that persist.
+    pub(crate) cached: Vec<(ContactId, f64)>,
 }
 
 impl Scene {
@@ -77,6 +108,9 @@ impl Scene {
             block_angle,
             block_vel: [0.0; 2],
             block_omega: 0.0,
+            block_bias_vel: [0.0; 2],
+            block_bias_omega: 0.0,
+            cached: Vec::new(),
         };
         s.set_block_pose(block_origin, block_angle);
         s
@@ -128,30 +162,26 @@ impl Scene {
     pub fn space_step(&mut self, dt: f64) {
         for i in 0..2 {
             self.agent[i] += self.agent_vel[i] * dt;
-            self.block_cog[i] += self.block_vel[i] * dt;
+            self.block_cog[i] += (self.block_vel[i] + self.block_bias_vel[i]) * dt;
         }
-        self.block_angle += self.block_omega * dt;
+        self.block_angle += (self.block_omega + self.block_bias_omega) * dt;
         let contacts = self.contacts();
         self.block_vel = [0.0; 2];
         self.block_omega = 0.0;
-        let bias = self.solve(&contacts, dt);
-        // Bias velocities only correct positions: Chipmunk adds them in the next position
-        // update and then drops them. Applying them at once here is the same motion a step
-        // earlier; pymunk's observable velocity stays the plain one.
-        for i in 0..2 {
-            self.block_cog[i] += bias.0[i] * dt;
-        }
-        self.block_angle += bias.1 * dt;
+        let (bias_v, bias_w) = self.solve(&contacts, dt);
+        self.block_bias_vel = bias_v;
+        self.block_bias_omega = bias_w;
     }
 
     /// All contacts on the block: agent circle against each box, box corners against walls.
     pub(crate) fn contacts(&self) -> Vec<Contact> {
         let mut out = Vec::with_capacity(8);
         let local_agent = self.world_to_block(self.agent);
-        for part in BLOCK_PARTS {
+        for (p, part) in BLOCK_PARTS.into_iter().enumerate() {
             if let Some((point, n_local, depth)) = circle_box(local_agent, AGENT_RADIUS, part) {
                 let w = self.block_to_world(point);
                 out.push(Contact {
+                    id: ContactId::Agent(p),
                     r: [w[0] - self.block_cog[0], w[1] - self.block_cog[1]],
                     n: rotate(n_local, self.block_angle),
                     depth,
@@ -159,13 +189,14 @@ impl Scene {
                 });
             }
             let [x0, y0, x1, y1] = part;
-            for corner in [[x0, y0], [x1, y0], [x1, y1], [x0, y1]] {
+            for (k, corner) in [[x0, y0], [x1, y0], [x1, y1], [x0, y1]].into_iter().enumerate() {
                 let w = self.block_to_world(corner);
                 let r = [w[0] - self.block_cog[0], w[1] - self.block_cog[1]];
                 let (lo, hi) = (WALL_LO + WALL_RADIUS, WALL_HI - WALL_RADIUS);
-                let mut push = |n: [f64; 2], depth: f64| {
+                let mut push = |wall: usize, n: [f64; 2], depth: f64| {
                     if depth > 0.0 {
                         out.push(Contact {
+                            id: ContactId::Wall(p, k, wall),
                             r,
                             n,
                             depth,
@@ -173,17 +204,18 @@ impl Scene {
                         });
                     }
                 };
-                push([1.0, 0.0], lo - w[0]);
-                push([-1.0, 0.0], w[0] - hi);
-                push([0.0, 1.0], lo - w[1]);
-                push([0.0, -1.0], w[1] - hi);
+                push(0, [1.0, 0.0], lo - w[0]);
+                push(1, [-1.0, 0.0], w[0] - hi);
+                push(2, [0.0, 1.0], lo - w[1]);
+                push(3, [0.0, -1.0], w[1] - hi);
             }
         }
         out
     }
 
-    /// Sequential impulses on the block velocity (zero on entry); returns the bias
-    /// (position-correction) velocity (linear, angular).
+    /// Sequential impulses on the block velocity (zero on entry), warm-started from the last
+    /// step's impulses of contacts whose shape pair touched then too (Chipmunk skips the warm
+    /// start on an arbiter's first step); returns the bias (position-correction) velocity.
     fn solve(&mut self, contacts: &[Contact], dt: f64) -> ([f64; 2], f64) {
         let (inv_m, inv_i) = (1.0 / BLOCK_MASS, 1.0 / BLOCK_INERTIA);
         let k: Vec<f64> = contacts
@@ -194,7 +226,21 @@ impl Scene {
             .iter()
             .map(|c| bias_coef(dt) * (c.depth - SLOP).max(0.0) / dt)
             .collect();
-        let mut jn = vec![0.0; contacts.len()];
+        let cached = std::mem::take(&mut self.cached);
+        let persists = |id: ContactId| cached.iter().any(|(c, _)| c.arbiter() == id.arbiter());
+        let mut jn: Vec<f64> = contacts
+            .iter()
+            .map(|c| match cached.iter().find(|(id, _)| *id == c.id) {
+                Some(&(_, j)) if persists(c.id) => j,
+                _ => 0.0,
+            })
+            .collect();
+        for (c, &j) in contacts.iter().zip(&jn) {
+            let rn = cross(c.r, c.n);
+            self.block_vel[0] += j * c.n[0] * inv_m;
+            self.block_vel[1] += j * c.n[1] * inv_m;
+            self.block_omega += j * rn * inv_i;
+        }
         let mut jb = vec![0.0; contacts.len()];
         let (mut bias_v, mut bias_w) = ([0.0f64; 2], 0.0f64);
         let point_vel = |v: [f64; 2], w: f64, r: [f64; 2]| [v[0] - w * r[1], v[1] + w * r[0]];
@@ -220,6 +266,7 @@ impl Scene {
                 self.block_omega += d * rn * inv_i;
             }
         }
+        self.cached = contacts.iter().zip(jn).map(|(c, j)| (c.id, j)).collect();
         (bias_v, bias_w)
     }
 }

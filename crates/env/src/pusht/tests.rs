@@ -19,8 +19,10 @@ fn block_constants_match_swm() {
         2.0 * ((120.0f64.powi(2) + 30.0f64.powi(2)) / 12.0 + 15.0f64.powi(2)),
         BLOCK_INERTIA
     );
-    // Mean of the part centroids (0, 15) and (0, 75).
-    assert_eq!(BLOCK_COG, [0.0, 37.5]);
+    // Mean of the part centroids, each box's own centre.
+    let centre = |[x0, y0, x1, y1]: [f64; 4]| [(x0 + x1) / 2.0, (y0 + y1) / 2.0];
+    let (bar, stem) = (centre(BLOCK_PARTS[0]), centre(BLOCK_PARTS[1]));
+    assert_eq!(BLOCK_COG, [(bar[0] + stem[0]) / 2.0, (bar[1] + stem[1]) / 2.0]);
 }
 
 #[test]

@@ -26,9 +26,24 @@
 //!
 //! MuJoCo's `Euler` integrator treats the damping implicitly: it solves
 //! `(M + dt D) qddot = gear u - D qdot - c`, then `qdot += dt qddot` and `q += dt qdot` with the
-//! new velocity (semi-implicit), dt = 0.02. The wrist limit (+-160 degrees) is a soft
-//! constraint in MuJoCo; here it is hard: when a step would carry the wrist past the limit, a
-//! wrist impulse (through M^-1, so the shoulder reacts too) makes it land on the limit.
+//! new velocity (semi-implicit), dt = 0.02.
+//!
+//! # The wrist limit
+//! The wrist's +-160 degree range is MuJoCo's soft joint-limit constraint with the default
+//! `solref` (0.02, 1) and `solimp` (0.9, 0.95, 0.001, 0.5, 2), which reacher.xml keeps: the
+//! wrist may pass the limit by a few degrees and is pushed back by a spring-damper, so we do
+//! what MuJoCo does for one active constraint rather than a hard stop. With the wrist past the
+//! limit by `r` (`dist` = -r < 0, Jacobian J = +-1 on the wrist):
+//! ```text
+//! d    = impedance(|dist| / width)  (solimp's sigmoid between 0.9 and 0.95)
+//! R    = (1 - d) / d * invweight0   (invweight0: the wrist's (M^-1)_22 at qpos0)
+//! tau  = max(0.02, 2 dt)            (MuJoCo's "refsafe": the time constant is at least 2 dt)
+//! aref = -2 / (dmax tau) J qdot - d / (dmax tau)^2 dist     (dampratio 1, dmax = 0.95)
+//! f    = max(0, (aref - J a0) / (A + R)),   A = J M^-1 J^T,  a0 = M^-1 qfrc_smooth
+//! ```
+//! and the constraint's generalised force `J^T f` joins the smooth forces before the implicit
+//! damping solve, as MuJoCo's Euler step adds `qfrc_constraint`. One constraint makes the
+//! solver's problem one-dimensional, so this is its exact solution.
 
 use std::f64::consts::PI;
 
@@ -120,6 +135,48 @@ fn solve2(m: [[f64; 2]; 2], b: [f64; 2]) -> [f64; 2] {
     ]
 }
 
+/// MuJoCo's default `solref`: time constant (s) and damping ratio.
+const SOLREF: (f64, f64) = (0.02, 1.0);
+/// MuJoCo's default `solimp`: d0, dwidth, width, midpoint, power.
+const SOLIMP: [f64; 5] = [0.9, 0.95, 0.001, 0.5, 2.0];
+
+/// MuJoCo's impedance `d` of a constraint violated by `dist` (solimp's sigmoid in |dist|/width).
+fn impedance(dist: f64) -> f64 {
+    let [d0, dwidth, width, mid, power] = SOLIMP;
+    let x = (dist / width).abs();
+    if x >= 1.0 {
+        return dwidth;
+    }
+    let y = if x <= mid {
+        x.powf(power) / mid.powf(power - 1.0)
+    } else {
+        1.0 - (1.0 - x).powf(power) / (1.0 - mid).powf(power - 1.0)
+    };
+    d0 + y * (dwidth - d0)
+}
+
+/// The wrist limit's constraint force `f >= 0` along its Jacobian `jac` (+1 at the lower limit,
+/// -1 at the upper), given the unconstrained acceleration `a0`; 0 when the limit is not active.
+fn limit_force(links: &Links, m: [[f64; 2]; 2], q2: f64, qd2: f64, a0: [f64; 2], dt: f64) -> (f64, f64) {
+    let (jac, dist) = if q2 - -WRIST_LIMIT < 0.0 {
+        (1.0, q2 + WRIST_LIMIT)
+    } else if WRIST_LIMIT - q2 < 0.0 {
+        (-1.0, WRIST_LIMIT - q2)
+    } else {
+        return (0.0, 0.0);
+    };
+    let d = impedance(dist);
+    let inv = |m: [[f64; 2]; 2]| solve2(m, [0.0, 1.0])[1];
+    let r = ((1.0 - d) / d * inv(links.mass_matrix(0.0))).max(1e-15);
+    let tau = SOLREF.0.max(2.0 * dt);
+    let dmax = SOLIMP[1];
+    let k = 1.0 / (dmax * dmax * tau * tau * SOLREF.1 * SOLREF.1);
+    let b = 2.0 / (dmax * tau);
+    let aref = -b * jac * qd2 - k * d * dist;
+    let f = ((aref - jac * a0[1]) / (inv(m) + r)).max(0.0);
+    (jac, f)
+}
+
 /// One MuJoCo `Euler` step of the arm with controls `u` (clipped to [-1, 1], as
 /// `ctrllimited` does) and joint damping `damping`.
 pub fn physics_step(links: &Links, q: &mut [f64; 2], qd: &mut [f64; 2], u: [f64; 2], damping: f64) {
@@ -129,27 +186,20 @@ pub fn physics_step(links: &Links, q: &mut [f64; 2], qd: &mut [f64; 2], u: [f64;
 /// [`physics_step`] with any timestep `dt` (for convergence checks).
 pub fn integrate(links: &Links, q: &mut [f64; 2], qd: &mut [f64; 2], u: [f64; 2], damping: f64, dt: f64) {
     let u = [u[0].clamp(-1.0, 1.0), u[1].clamp(-1.0, 1.0)];
-    let mut m = links.mass_matrix(q[1]);
+    let m = links.mass_matrix(q[1]);
     let c = links.bias_forces(q[1], *qd);
-    let f = [
+    let mut f = [
         GEAR * u[0] - damping * qd[0] - c[0],
         GEAR * u[1] - damping * qd[1] - c[1],
     ];
-    let m_phys = m;
-    m[0][0] += dt * damping;
-    m[1][1] += dt * damping;
-    let qdd = solve2(m, f);
+    let (jac, force) = limit_force(links, m, q[1], qd[1], solve2(m, f), dt);
+    f[1] += jac * force;
+    let mut m_damped = m;
+    m_damped[0][0] += dt * damping;
+    m_damped[1][1] += dt * damping;
+    let qdd = solve2(m_damped, f);
     qd[0] += dt * qdd[0];
     qd[1] += dt * qdd[1];
-    let next = q[1] + dt * qd[1];
-    let bound = next.clamp(-WRIST_LIMIT, WRIST_LIMIT);
-    if next != bound {
-        // Wrist impulse lambda: dqd = M^-1 [0, 1] lambda, chosen so the wrist lands on the limit.
-        let g = solve2(m_phys, [0.0, 1.0]);
-        let lambda = ((bound - q[1]) / dt - qd[1]) / g[1];
-        qd[0] += g[0] * lambda;
-        qd[1] += g[1] * lambda;
-    }
     q[0] += dt * qd[0];
-    q[1] = if next != bound { bound } else { q[1] + dt * qd[1] };
+    q[1] += dt * qd[1];
 }

@@ -112,7 +112,9 @@ fn constant_torque_on_a_stretched_arm_gives_the_analytic_acceleration() {
 }
 
 #[test]
-fn the_wrist_limit_holds() {
+fn the_wrist_limit_is_soft_as_in_mujoco() {
+    // Full torque into the limit: MuJoCo's soft constraint lets the wrist pass +-160 degrees by
+    // a few degrees (dm_control reaches 2.81-2.85 rad) and holds it there, pushing back.
     let mut env = Reacher::new();
     env.set_state_f64([0.0, 2.5, 0.0, 0.0]);
     let mut max: f64 = 0.0;
@@ -120,13 +122,21 @@ fn the_wrist_limit_holds() {
         env.step(&[0.0, 1.0]).unwrap();
         max = max.max(env.state_f64()[1]);
     }
-    assert!(max <= WRIST_LIMIT + 1e-12, "{max}");
-    assert!((max - WRIST_LIMIT).abs() < 1e-9, "reaches the limit: {max}");
+    assert!(max > WRIST_LIMIT && max < WRIST_LIMIT + 10f64.to_radians(), "{max}");
+    let mut min: f64 = 0.0;
     for _ in 0..100 {
         env.step(&[0.0, -1.0]).unwrap();
-        assert!(env.state_f64()[1] >= -WRIST_LIMIT - 1e-12);
+        min = min.min(env.state_f64()[1]);
     }
-    assert!((env.state_f64()[1] + WRIST_LIMIT).abs() < 1e-9);
+    assert!(min < -WRIST_LIMIT && min > -WRIST_LIMIT - 10f64.to_radians(), "{min}");
+    // At rest past the limit with no torque, the constraint's spring brings it back.
+    let mut env = Reacher::new();
+    env.set_state_f64([0.0, WRIST_LIMIT + 0.05, 0.0, 0.0]);
+    for _ in 0..50 {
+        env.step(&[0.0, 0.0]).unwrap();
+    }
+    let q = env.state_f64()[1];
+    assert!(q < WRIST_LIMIT + 1e-3 && q > WRIST_LIMIT - 0.05, "{q}");
     // The shoulder is unlimited: it keeps turning past pi.
     let mut env = Reacher::new();
     for _ in 0..200 {
