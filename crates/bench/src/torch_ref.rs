@@ -49,15 +49,6 @@ fn imports_torch(python: &Path) -> bool {
         .is_ok_and(|s| s.success())
 }
 
-/// A Python that can import torch without installing anything: the project venv, else the
-/// system `python3`. None when neither has torch (the tests then skip).
-#[cfg(test)]
-pub fn available_python() -> Option<PathBuf> {
-    [venv_python(), PathBuf::from("python3")]
-        .into_iter()
-        .find(|p| imports_torch(p))
-}
-
 /// Runs a setup step, turning a failure into its last line of output.
 fn setup_step(cmd: &mut Command, what: &str) -> Result<(), String> {
     let out = cmd.output().map_err(|e| format!("{what}: {e}"))?;
@@ -69,8 +60,9 @@ fn setup_step(cmd: &mut Command, what: &str) -> Result<(), String> {
     Err(format!("{what} failed ({}): {}", out.status, last.trim()))
 }
 
-/// The venv's Python, creating the venv and installing torch first when needed (one time;
-/// PyPI's default torch wheel, which brings its CUDA libraries along: several GB).
+/// The venv's Python, creating the venv and installing the reference requirements (torch
+/// among them) first when needed (one time; PyPI's default torch wheel brings its CUDA
+/// libraries along: several GB).
 pub fn ensure_venv() -> anyhow::Result<PathBuf> {
     let python = venv_python();
     if imports_torch(&python) {
@@ -85,10 +77,18 @@ pub fn ensure_venv() -> anyhow::Result<PathBuf> {
         )
         .map_err(fail)?;
     }
-    eprintln!("installing torch into {} (one time; several GB) ...", dir.display());
+    // The same requirements as the reference tests' venv (scripts/python-env).
+    let requirements = project_root().join("scripts/python-requirements.txt");
+    eprintln!(
+        "installing {} into {} (one time; several GB) ...",
+        requirements.display(),
+        dir.display()
+    );
     setup_step(
-        Command::new(&python).args(["-m", "pip", "install", "--quiet", "torch", "numpy"]),
-        "pip install torch numpy",
+        Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", "-r"])
+            .arg(&requirements),
+        "pip install -r scripts/python-requirements.txt",
     )
     .map_err(fail)?;
     if !imports_torch(&python) {
@@ -332,14 +332,10 @@ mod tests {
         );
     }
 
-    /// Runs the real script on the tiny preset when a Python with torch is around (the project
-    /// venv or the system's); CI has none and skips.
+    /// Runs the real script on the tiny preset (needs the reference Python: fastlewm-testkit).
     #[test]
     fn torch_reference_has_our_parameter_counts_and_plans() {
-        let Some(python) = available_python() else {
-            eprintln!(
-                "note: no Python with torch (`fastlewm bench plan --compare-torch` creates .cache/torch-venv); skipped"
-            );
+        let Some(python) = fastlewm_testkit::reference_python("import torch, numpy; torch.__version__", "torch") else {
             return;
         };
         let device = fastlewm_train::cpu_device();

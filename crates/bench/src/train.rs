@@ -452,11 +452,10 @@ mod tests {
     use std::process::{Command, Stdio};
 
     /// The reference's SIGReg is the statistic of docs/model.md §2.5 as ours computes it, on the same latents and
-    /// projections (when a Python with torch is around; CI has none and skips).
+    /// projections (needs the reference Python: fastlewm-testkit).
     #[test]
     fn torch_sigreg_matches_ours() {
-        let Some(python) = torch_ref::available_python() else {
-            eprintln!("note: no Python with torch; skipped");
+        let Some(python) = fastlewm_testkit::reference_python("import torch, numpy; torch.__version__", "torch") else {
             return;
         };
         let (t, b, d, k) = (3, 16, 6, 5);
@@ -504,8 +503,7 @@ mod tests {
     /// The script trains the tiny models on our batch files with our parameter counts.
     #[test]
     fn torch_reference_trains_on_our_batch() {
-        let Some(python) = torch_ref::available_python() else {
-            eprintln!("note: no Python with torch; skipped");
+        let Some(python) = fastlewm_testkit::reference_python("import torch, numpy; torch.__version__", "torch") else {
             return;
         };
         let tmp = tempfile::tempdir().unwrap();

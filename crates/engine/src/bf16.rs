@@ -307,11 +307,9 @@ mod tests {
 
     /// AMX product against the same bf16-rounded operands summed in f64, odd shapes.
     #[test]
+    #[ignore = "needs AMX: .ci/run runs it with --ignored where the CPU has amx_tile"]
     fn amx_product_matches_rounded_operands() {
-        if !amx_available() {
-            eprintln!("no AMX here: skipped");
-            return;
-        }
+        assert!(amx_available(), "this CPU has no AMX");
         for (rows, k, n, ldx, ldy) in [
             (1, 1, 1, 1, 1),
             (17, 33, 45, 40, 50),
@@ -350,11 +348,9 @@ mod tests {
 
     /// Column and k ranges (an MLP blocked by hidden units) compose to the whole bf16 product.
     #[test]
+    #[ignore = "needs AMX: .ci/run runs it with --ignored where the CPU has amx_tile"]
     fn amx_ranges_compose_to_the_whole_product() {
-        if !amx_available() {
-            eprintln!("no AMX here: skipped");
-            return;
-        }
+        assert!(amx_available(), "this CPU has no AMX");
         let (rows, k, n) = (37, 200, 70);
         let x: Vec<f32> = (0..rows * k).map(|i| ((i * 7919) % 997) as f32 / 498.0 - 1.0).collect();
         let w: Vec<f32> = (0..k * n).map(|i| ((i * 104_729) % 991) as f32 / 495.0 - 1.0).collect();

@@ -300,13 +300,11 @@ fn bad_shapes_are_errors() {
 }
 
 #[test]
+#[ignore = "needs AMX: .ci/run runs it with --ignored where the CPU has amx_tile"]
 fn bf16_dynamics_stay_close_to_fp32() {
-    // Where AMX runs, the bf16 engine's latents stay within bf16's rounding of the fp32 ones
-    // (a few parts in a thousand of the scale), and really differ (so bf16 really ran).
-    if !fastlewm_engine::bf16::amx_available() {
-        eprintln!("no AMX here: skipped");
-        return;
-    }
+    // With AMX, the bf16 engine's latents stay within bf16's rounding of the fp32 ones (a few
+    // parts in a thousand of the scale), and really differ (so bf16 really ran).
+    assert!(fastlewm_engine::bf16::amx_available(), "this CPU has no AMX");
     for kind in [ModelKind::FastLewm, ModelKind::Lewm] {
         let config = small_config(kind, Variant::Full);
         let (model, _) = random_model(&config, 41);

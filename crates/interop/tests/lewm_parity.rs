@@ -155,8 +155,7 @@ fn committed_fixtures_match_pytorch() {
 
 #[test]
 fn fresh_fixtures_match_pytorch_when_torch_is_available() {
-    let Some(py) = python_with("import torch, numpy") else {
-        eprintln!("no Python with torch (set FASTLEWM_PYTHON): only the committed fixtures were compared");
+    let Some(py) = python_with("import torch, numpy", "torch") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -289,10 +289,7 @@ fn export_gives_back_the_releases_state_dict() {
 fn fresh_release_fixtures_match_when_torch_is_available() {
     // transformers 5.3.0 is the release's pin: newer ones rename the ViT's state-dict keys.
     let check = "import torch, numpy, transformers; assert transformers.__version__ == '5.3.0'";
-    let Some(py) = python_with(check) else {
-        eprintln!(
-            "no Python with torch and transformers 5.3.0 (set FASTLEWM_PYTHON): only the committed release fixtures were compared"
-        );
+    let Some(py) = python_with(check, "torch and transformers 5.3.0") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

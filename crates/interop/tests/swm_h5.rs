@@ -189,20 +189,9 @@ fn export_then_import_gives_identical_columns() {
     assert_eq!(m0, m1);
 }
 
-/// A Python with h5py and hdf5plugin, if there is one.
-fn h5py_python() -> Option<String> {
-    let py = std::env::var("FASTLEWM_H5PY_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", "import h5py, hdf5plugin"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    ok.then_some(py)
-}
-
 #[test]
 fn h5py_reads_our_export_when_available() {
-    let Some(py) = h5py_python() else {
-        eprintln!("no Python with h5py + hdf5plugin (set FASTLEWM_H5PY_PYTHON): h5py read-back skipped");
+    let Some(py) = fastlewm_testkit::reference_python("import h5py, hdf5plugin", "h5py + hdf5plugin") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -244,22 +244,6 @@ fn committed_runs_match_pytorch() {
     }
 }
 
-/// The Python that makes torch outputs, if one has torch: `FASTLEWM_PYTHON`, the bench's venv,
-/// `python3`.
-fn torch_python() -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.cache/torch-venv/bin/python");
-    let candidates: Vec<PathBuf> = match std::env::var_os("FASTLEWM_PYTHON") {
-        Some(p) => vec![p.into()],
-        None => vec![venv, "python3".into()],
-    };
-    candidates.into_iter().find(|py| {
-        Command::new(py)
-            .args(["-c", "import torch, numpy"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    })
-}
-
 /// Runs make_torch_reference.py on `run`, writing into `out`.
 fn torch_outputs(py: &Path, run: &Path, out: &Path, seed: u64) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/make_torch_reference.py");
@@ -284,11 +268,7 @@ fn torch_outputs(py: &Path, run: &Path, out: &Path, seed: u64) {
 
 #[test]
 fn fresh_torch_outputs_match_when_torch_is_available() {
-    let Some(py) = torch_python() else {
-        eprintln!(
-            "no Python with torch (set FASTLEWM_PYTHON, or let `bench plan --compare-torch` make \
-             .cache/torch-venv): only the committed torch outputs were compared"
-        );
+    let Some(py) = fastlewm_testkit::reference_python("import torch, numpy", "torch") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -32,15 +32,10 @@ pub fn max_rel(got: &[f32], want: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// `FASTLEWM_PYTHON` (else `python3`) if it runs `check` (e.g. `"import torch, numpy"`)
-/// without error.
-pub fn python_with(check: &str) -> Option<String> {
-    let py = std::env::var("FASTLEWM_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", check])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    ok.then_some(py)
+/// The reference Python that runs `check` (fastlewm-testkit: skips with a notice, fails
+/// under CI when there is none).
+pub fn python_with(check: &str, what: &str) -> Option<String> {
+    fastlewm_testkit::reference_python(check, what).map(|p| p.to_string_lossy().into_owned())
 }
 
 /// Runs `scripts/<script>` with `args` under `py`; panics with its output if it fails and
