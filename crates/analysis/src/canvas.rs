@@ -2,7 +2,6 @@
 //! dashed lines, 8x8 bitmap text, pasted images), and an atomic PNG writer, so no system
 //! fonts or image libraries are needed.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 use font8x8::UnicodeFonts;
@@ -87,18 +86,17 @@ impl Canvas {
     }
 }
 
-/// Writes RGB pixels `[h, w, 3]` as an 8-bit PNG through a temporary name.
+/// Writes RGB pixels `[h, w, 3]` as an 8-bit PNG, whole or not at all (fastlewm-files).
 pub fn write_png(path: &Path, w: usize, h: usize, px: &[u8]) -> Result<(), String> {
-    let err = |p: &Path, e: &dyn std::fmt::Display| format!("{}: {e}", p.display());
-    let tmp = path.with_extension("png.tmp");
-    let file = std::fs::File::create(&tmp).map_err(|e| err(&tmp, &e))?;
-    let mut enc = png::Encoder::new(BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().map_err(|e| err(&tmp, &e))?;
-    writer.write_image_data(px).map_err(|e| err(&tmp, &e))?;
-    writer.finish().map_err(|e| err(&tmp, &e))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(path, &e))
+    fastlewm_files::write_with(path, |out| {
+        let mut enc = png::Encoder::new(out, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().map_err(std::io::Error::other)?;
+        writer.write_image_data(px).map_err(std::io::Error::other)?;
+        writer.finish().map_err(std::io::Error::other)
+    })
+    .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]

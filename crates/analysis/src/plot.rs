@@ -215,13 +215,11 @@ pub fn raster(curves: &[Curve], title: &str) -> (usize, usize, Vec<u8>) {
     (W, H, cv.px)
 }
 
-/// Writes `path.svg` and `path.png` (through temporary names).
+/// Writes `path.svg` and `path.png`, each whole or not at all (fastlewm-files).
 pub fn write_chart(path: &Path, curves: &[Curve], title: &str) -> Result<(), String> {
-    let err = |p: &Path, e: &dyn std::fmt::Display| format!("{}: {e}", p.display());
     let svg_path = path.with_extension("svg");
-    let tmp = path.with_extension("svg.tmp");
-    std::fs::write(&tmp, svg(curves, title)).map_err(|e| err(&tmp, &e))?;
-    std::fs::rename(&tmp, &svg_path).map_err(|e| err(&svg_path, &e))?;
+    fastlewm_files::write_file(&svg_path, svg(curves, title).as_bytes())
+        .map_err(|e| format!("{}: {e}", svg_path.display()))?;
     let (w, h, px) = raster(curves, title);
     write_png(&path.with_extension("png"), w, h, &px)
 }

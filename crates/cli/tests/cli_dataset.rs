@@ -152,3 +152,105 @@ fn bad_metadata_is_refused_at_open_in_one_line() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("needs its state columns"), "{err}");
 }
+
+/// Hidden entries (`.NAME.tmp-PID` staging) left in `dir`.
+fn hidden(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect()
+}
+
+#[test]
+fn interrupted_collect_leaves_nothing_and_stale_staging_is_swept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ds");
+    // Staging of a process that is gone (a child that has exited), as a SIGKILL would leave it.
+    let mut gone = std::process::Command::new("true").spawn().unwrap();
+    let dead = gone.id();
+    gone.wait().unwrap();
+    let stale = tmp.path().join(format!(".ds.tmp-{dead}"));
+    std::fs::create_dir(&stale).unwrap();
+    std::fs::write(stale.join("pixels.npy"), b"partial").unwrap();
+    // Unrelated hidden files are not fastlewm's: they stay.
+    std::fs::write(tmp.path().join(".keep"), b"mine").unwrap();
+    for signal in ["INT", "TERM"] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fastlewm"))
+            .args([
+                "collect",
+                "--env",
+                "pusht",
+                "--episodes",
+                "400",
+                "--image-size",
+                "64",
+                "--out",
+            ])
+            .arg(&out)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Wait until it is writing its staging directory, then interrupt it.
+        let staging = tmp.path().join(format!(".ds.tmp-{}", child.id()));
+        let t0 = std::time::Instant::now();
+        while !staging.join("pixels.npy").exists() {
+            assert!(t0.elapsed().as_secs() < 60, "collect never started writing");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let kill = std::process::Command::new("kill")
+            .args([format!("-{signal}"), child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(130), "SIG{signal}: {status:?}");
+        assert!(!out.exists(), "SIG{signal} left a dataset");
+        assert_eq!(
+            hidden(tmp.path()),
+            vec![".keep".to_string()],
+            "SIG{signal} left staging"
+        );
+    }
+}
+
+/// Overwrites float `index` of an `.npy` column (v1/v2 header) with `value`.
+fn poke_f32(path: &std::path::Path, index: usize, value: f32) {
+    let mut b = std::fs::read(path).unwrap();
+    let header = if b[6] == 1 {
+        10 + u16::from_le_bytes([b[8], b[9]]) as usize
+    } else {
+        12 + u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize
+    };
+    b[header + 4 * index..header + 4 * index + 4].copy_from_slice(&value.to_le_bytes());
+    std::fs::write(path, b).unwrap();
+}
+
+#[test]
+fn non_finite_actions_or_states_are_refused_naming_the_row() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds");
+    let ds_s = ds.to_str().unwrap();
+    let collect = ["collect", "--episodes", "2", "--image-size", "16", "--out", ds_s];
+    assert_eq!(fastlewm(&collect).0, 0);
+    // Row 3 is inside episode 0: its action (x) and its proprio (y) must be finite.
+    for (file, index, value, want) in [
+        ("action.npy", 6, f32::NAN, "row 3 (episode 0, step 3) holds NaN"),
+        ("proprio.npy", 7, f32::INFINITY, "row 3 (episode 0, step 3) holds inf"),
+    ] {
+        let path = ds.join(file);
+        let original = std::fs::read(&path).unwrap();
+        poke_f32(&path, index, value);
+        for cmd in [&["dataset", "info", ds_s][..], &["dataset", "noop", ds_s][..]] {
+            let (code, _, err) = fastlewm(cmd);
+            assert_eq!(code, 1, "{file}: {err}");
+            assert_eq!(err.lines().count(), 1, "{err}");
+            assert!(err.contains(file) && err.contains(want), "{err}");
+        }
+        std::fs::write(&path, original).unwrap();
+    }
+    // The NaN action of each episode's last row is the format's convention, not an error.
+    assert_eq!(fastlewm(&["dataset", "info", ds_s]).0, 0);
+}

@@ -88,7 +88,40 @@ impl Dataset {
             states,
         };
         ds.check_episodes()?;
+        ds.check_values()?;
         Ok(ds)
+    }
+
+    /// Every action but each episode's last (NaN by convention: no action follows the last
+    /// frame) and every state value must be finite; the first that is not is named by file,
+    /// row, episode and step, so no NaN reaches training, statistics or evaluation.
+    fn check_values(&self) -> Result<(), DataError> {
+        let (off, len) = (self.ep_offset.as_i64(), self.ep_len.as_i32());
+        let bad = |a: &NpyArray, r: usize, e: usize, t: usize, v: f32| {
+            DataError::new(
+                &a.path,
+                format!("row {r} (episode {e}, step {t}) holds {v}: actions and states must be finite"),
+            )
+        };
+        let a = self.meta.action_dim;
+        let actions = self.action.as_f32();
+        for e in 0..off.len() {
+            let rows = off[e] as usize..off[e] as usize + len[e] as usize;
+            for (t, r) in rows.clone().enumerate() {
+                if t + 1 < rows.len()
+                    && let Some(&v) = actions[r * a..(r + 1) * a].iter().find(|v| !v.is_finite())
+                {
+                    return Err(bad(&self.action, r, e, t, v));
+                }
+                for (c, col) in self.meta.state_columns.iter().zip(&self.states) {
+                    let w = c.width;
+                    if let Some(&v) = col.as_f32()[r * w..(r + 1) * w].iter().find(|v| !v.is_finite()) {
+                        return Err(bad(col, r, e, t, v));
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     fn check_episodes(&self) -> Result<(), DataError> {

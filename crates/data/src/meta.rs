@@ -133,6 +133,6 @@ impl Meta {
     pub fn write(&self, dir: &Path) -> Result<(), DataError> {
         let path = dir.join(META_FILE);
         let text = serde_json::to_string_pretty(self).expect("meta serialises");
-        std::fs::write(&path, text + "\n").map_err(|e| DataError::io(&path, e))
+        fastlewm_files::write_file(&path, (text + "\n").as_bytes()).map_err(|e| DataError::io(&path, e))
     }
 }

@@ -17,14 +17,14 @@ pub struct Episode {
     pub len: usize,
 }
 
-/// Writes a dataset into a hidden temporary directory beside `out`, renamed to `out` by
-/// [`DatasetWriter::finish`]: an interrupted run never leaves a half dataset under the
-/// final name (the temporary is removed on drop).
+/// Writes a dataset into a hidden staging directory beside `out` (fastlewm-files), renamed to
+/// `out` by [`DatasetWriter::finish`] after every file is synced: an interrupted or failed
+/// collect never leaves a half dataset, under the final name or hidden.
 pub struct DatasetWriter {
-    out: PathBuf,
+    /// Taken by `finish`; dropping it unfinished removes the staging.
+    staging: Option<fastlewm_files::Staging>,
     tmp: PathBuf,
     meta: Meta,
-    overwrite: bool,
     pixels: NpyWriter,
     action: NpyWriter,
     ep_idx: NpyWriter,
@@ -32,7 +32,6 @@ pub struct DatasetWriter {
     states: Vec<NpyWriter>,
     ep_offset: Vec<i64>,
     ep_len: Vec<i32>,
-    finished: bool,
 }
 
 /// What the writer needs to know before the first episode.
@@ -50,19 +49,11 @@ pub struct DatasetSpec {
 impl DatasetWriter {
     pub fn create(out: &Path, spec: DatasetSpec, overwrite: bool) -> Result<Self, DataError> {
         crate::replace::check_replaceable(out, crate::replace::Output::Dataset, overwrite)?;
-        let name = out
-            .file_name()
-            .ok_or_else(|| DataError::new(out, "not a directory name"))?;
-        let parent = out
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
-        let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+        if out.file_name().is_none() {
+            return Err(DataError::new(out, "not a directory name"));
         }
-        std::fs::create_dir(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+        let staging = fastlewm_files::Staging::dir(out).map_err(|e| DataError::io(out, e))?;
+        let tmp = staging.path().to_path_buf();
         let s = spec.image_size;
         let col = |n: &str, dt, shape: &[usize]| NpyWriter::create(&tmp.join(format!("{n}.npy")), dt, shape);
         let pixels = col("pixels", DType::U8, &[s, s, 3])?;
@@ -95,10 +86,9 @@ impl DatasetWriter {
             created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
         };
         Ok(DatasetWriter {
-            out: out.to_path_buf(),
+            staging: Some(staging),
             tmp,
             meta,
-            overwrite,
             pixels,
             action,
             ep_idx,
@@ -106,7 +96,6 @@ impl DatasetWriter {
             states,
             ep_offset: Vec::new(),
             ep_len: Vec::new(),
-            finished: false,
         })
     }
 
@@ -160,19 +149,9 @@ impl DatasetWriter {
         len.write_i32(&self.ep_len)?;
         len.finish()?;
         self.meta.write(&tmp)?;
-        if self.out.exists() && self.overwrite {
-            std::fs::remove_dir_all(&self.out).map_err(|e| DataError::io(&self.out, e))?;
-        }
-        std::fs::rename(&tmp, &self.out).map_err(|e| DataError::io(&self.out, e))?;
-        self.finished = true;
+        let staging = self.staging.take().expect("finish runs once");
+        let out = staging.target().to_path_buf();
+        staging.commit().map_err(|e| DataError::io(&out, e))?;
         Ok(self.meta.clone())
-    }
-}
-
-impl Drop for DatasetWriter {
-    fn drop(&mut self) {
-        if !self.finished {
-            let _ = std::fs::remove_dir_all(&self.tmp);
-        }
     }
 }

@@ -370,9 +370,9 @@ pub fn export_h5(ds: &Dataset, out: &Path, force: bool, progress: &mut dyn FnMut
     if n == 0 {
         return Err(InteropError::file(&ds.dir, "dataset has no rows"));
     }
-    let mut tmp = out.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
+    // Staged beside `out` (fastlewm-files): removed on error, drop or interrupt.
+    let staging = fastlewm_files::Staging::file(out).map_err(|e| InteropError::file(out, e))?;
+    let tmp = staging.path().to_path_buf();
     let err = |e: h5::Error| InteropError::file(&tmp, e);
     blosc_threads();
     let result = (|| -> Result<(), InteropError> {
@@ -434,8 +434,8 @@ pub fn export_h5(ds: &Dataset, out: &Path, force: bool, progress: &mut dyn FnMut
         file.close().map_err(err)
     })();
     if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
+        drop(staging);
         return Err(e);
     }
-    std::fs::rename(&tmp, out).map_err(|e| InteropError::file(out, e))
+    staging.commit().map_err(|e| InteropError::file(out, e))
 }

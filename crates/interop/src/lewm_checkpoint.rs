@@ -198,52 +198,25 @@ pub struct RunContext {
     pub dataset: String,
 }
 
-/// A directory beside `out` that becomes `out` on [`Staging::commit`] (and vanishes otherwise).
+/// A directory beside `out` that becomes `out` on [`Staging::commit`] (and vanishes otherwise:
+/// fastlewm-files).
 struct Staging {
+    inner: fastlewm_files::Staging,
     tmp: PathBuf,
-    out: PathBuf,
-    done: bool,
 }
 
 impl Staging {
     /// `kind`: what `out` must already be for `force` to replace it.
     fn new(out: &Path, force: bool, kind: Output) -> Result<Self, InteropError> {
         check_replaceable(out, kind, force)?;
-        let name = out
-            .file_name()
-            .ok_or_else(|| InteropError::file(out, "not a directory name"))?;
-        let parent = out
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| InteropError::file(parent, e))?;
-        let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(|e| InteropError::file(&tmp, e))?;
-        }
-        std::fs::create_dir(&tmp).map_err(|e| InteropError::file(&tmp, e))?;
-        Ok(Staging {
-            tmp,
-            out: out.to_path_buf(),
-            done: false,
-        })
+        let inner = fastlewm_files::Staging::dir(out).map_err(|e| InteropError::file(out, e))?;
+        let tmp = inner.path().to_path_buf();
+        Ok(Staging { inner, tmp })
     }
 
-    fn commit(mut self) -> Result<(), InteropError> {
-        if self.out.exists() {
-            std::fs::remove_dir_all(&self.out).map_err(|e| InteropError::file(&self.out, e))?;
-        }
-        std::fs::rename(&self.tmp, &self.out).map_err(|e| InteropError::file(&self.out, e))?;
-        self.done = true;
-        Ok(())
-    }
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        if !self.done {
-            let _ = std::fs::remove_dir_all(&self.tmp);
-        }
+    fn commit(self) -> Result<(), InteropError> {
+        let out = self.inner.target().to_path_buf();
+        self.inner.commit().map_err(|e| InteropError::file(&out, e))
     }
 }
 

@@ -136,13 +136,9 @@ pub fn write_safetensors(path: &Path, map: &TensorMap) -> Result<(), InteropErro
     write_atomic(path, &safetensors_bytes(map))
 }
 
-/// Writes `bytes` to `path` through `path.tmp`, so a failure never leaves a partial file.
+/// Writes `bytes` to `path` whole or not at all (fastlewm-files).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InteropError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|e| InteropError::file(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| InteropError::file(path, e))
+    fastlewm_files::write_file(path, bytes).map_err(|e| InteropError::file(path, e))
 }
 
 #[cfg(test)]

@@ -301,17 +301,17 @@ impl WorldModel {
         ParameterCounts::from_parts(parts)
     }
 
-    /// Write all parameters and BatchNorm running statistics to a safetensors file (through a
-    /// temporary name, so a failed save leaves no partial file).
+    /// Write all parameters and BatchNorm running statistics to a safetensors file (staged by
+    /// fastlewm-files, so a failed or interrupted save leaves no partial file).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let err = |message: String| ModelError::Checkpoint {
             path: path.to_path_buf(),
             message,
         };
-        let tmp = path.with_extension("safetensors.tmp");
-        let mut store = SafetensorsStore::from_file(&tmp).overwrite(true);
+        let staging = fastlewm_files::Staging::file(path).map_err(|e| err(e.to_string()))?;
+        let mut store = SafetensorsStore::from_file(staging.path()).overwrite(true);
         self.save_into(&mut store).map_err(|e| err(e.to_string()))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+        staging.commit().map_err(|e| err(e.to_string()))
     }
 
     /// Build a model for `config` and fill it from a checkpoint written by [`Self::save`]. A

@@ -242,11 +242,9 @@ impl RunDir {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory.
+/// Writes `bytes` to `path` whole or not at all (fastlewm-files).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| TrainError::file(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| TrainError::file(path, e))
+    fastlewm_files::write_file(path, bytes).map_err(|e| TrainError::file(path, e))
 }
 
 /// `RUN/resume/state.json`: where the run stands.

@@ -151,6 +151,10 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
         check_dataset(ds, &cfg.model)?;
         check_same_dataset(ds, &cfg)?;
         let state_path = run.resume_state();
+        if never_checkpointed(out) {
+            // Killed before its first checkpoint: nothing to continue from, so it starts over.
+            return Ok((cfg, 0));
+        }
         let text = std::fs::read_to_string(&state_path).map_err(|e| TrainError::file(&state_path, e))?;
         let state: ResumeState =
             serde_json::from_str(&text).map_err(|e| TrainError::file(&state_path, format!("invalid: {e}")))?;
@@ -173,7 +177,10 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
     }
     req.train.validate()?;
     check_dataset(ds, &req.model)?;
-    if out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+    if out.exists()
+        && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true)
+        && !never_checkpointed(out)
+    {
         return Err(TrainError::file(
             out,
             "run directory exists and is not empty (pass --resume to continue it)",
@@ -194,6 +201,20 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
     };
     run.write_config(&cfg)?;
     Ok((cfg, 0))
+}
+
+/// A run directory that holds only what `train` writes before its first checkpoint
+/// (`config.json`, `metrics.csv`): an interrupted start, which a rerun or `--resume` may start
+/// over without anyone deleting it by hand.
+fn never_checkpointed(out: &Path) -> bool {
+    let run = RunDir::new(out);
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return false;
+    };
+    run.config().is_file()
+        && entries
+            .flatten()
+            .all(|e| matches!(e.file_name().to_str(), Some("config.json" | "metrics.csv")))
 }
 
 /// The optimizer of a run: PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8) with the run's
@@ -258,9 +279,15 @@ fn checkpoint(
     step: u64,
     config_digest: u64,
 ) -> Result<(), TrainError> {
-    let fresh = run.root.join("resume.tmp");
-    let _ = std::fs::remove_dir_all(&fresh);
-    std::fs::create_dir_all(&fresh).map_err(|e| TrainError::file(&fresh, e))?;
+    // burn's BatchNorm keeps its newest running statistics as a pending per-thread update,
+    // folded in when something reads them synced, and a saved record holds the folded value:
+    // a save right after a training step would miss that step's update. `valid()` folds every
+    // RunningState (shared with `model`), so the checkpoint and the final weights carry the
+    // statistics the uninterrupted run goes on with, and a resumed run matches it bit for bit.
+    let _ = model.valid();
+    let staging =
+        fastlewm_files::Staging::dir(&run.resume_dir()).map_err(|e| TrainError::file(&run.resume_dir(), e))?;
+    let fresh = staging.path().to_path_buf();
     model
         .clone()
         .save_file(fresh.join("model.bpk"))
@@ -279,14 +306,7 @@ fn checkpoint(
         .as_bytes(),
     )?;
     model.save(&run.weights())?;
-    let old = run.root.join("resume.old");
-    let _ = std::fs::remove_dir_all(&old);
-    if run.resume_dir().exists() {
-        std::fs::rename(run.resume_dir(), &old).map_err(|e| TrainError::file(&run.resume_dir(), e))?;
-    }
-    std::fs::rename(&fresh, run.resume_dir()).map_err(|e| TrainError::file(&run.resume_dir(), e))?;
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
+    staging.commit().map_err(|e| TrainError::file(&run.resume_dir(), e))
 }
 
 /// Mean validation losses over the first `batches` batches of a fixed order.

@@ -130,14 +130,29 @@ fn a_few_hundred_tiny_steps_lower_the_validation_loss_for_both_models() {
     }
 }
 
+/// Every tensor of `RUN/model.safetensors` by name, as raw bytes (the file's header order is
+/// not fixed, so whole files are not compared).
+fn tensors(run: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let b = std::fs::read(run.join("model.safetensors")).unwrap();
+    let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&b[8..8 + n]).unwrap();
+    header
+        .into_iter()
+        .filter(|(k, _)| k != "__metadata__")
+        .map(|(k, v)| {
+            let o = &v["data_offsets"];
+            let (s, e) = (o[0].as_u64().unwrap() as usize, o[1].as_u64().unwrap() as usize);
+            (k, b[8 + n + s..8 + n + e].to_vec())
+        })
+        .collect()
+}
+
 #[test]
 fn resume_continues_exactly() {
     let _guard = serial();
     let tmp = tempfile::tempdir().unwrap();
     let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
     let mut req = request(ModelKind::FastLewm, 6, 4, 1e-3);
-    // Writing a checkpoint folds BatchNorm's per-thread running statistics together, so both
-    // runs checkpoint at the same steps.
     req.train.checkpoint_every = 3;
     let whole = tmp.path().join("whole");
     train(&whole, &ds, &req, &mut Silent).unwrap();
@@ -153,20 +168,13 @@ fn resume_continues_exactly() {
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert_eq!((x.0, &x.1), (y.0, &y.1));
-        if x.1 == "train" {
-            assert_eq!(x.2, y.2, "training loss, uninterrupted vs resumed, step {}", x.0);
-        } else {
-            // Validation runs in eval mode on BatchNorm running statistics, which burn keeps
-            // per thread and merges lazily; a reloaded model merges them at another moment
-            // (Fast-LeWM has two BatchNorms on the way: the projector's and pred_proj's).
-            assert!(
-                (x.2 - y.2).abs() < 0.03 * x.2.abs(),
-                "validation loss {} vs {}",
-                x.2,
-                y.2
-            );
-        }
+        // Validation runs in eval mode on BatchNorm's running statistics (Fast-LeWM has two on
+        // the way: the projector's and pred_proj's), so it matches only if the checkpoint kept
+        // their newest values.
+        assert_eq!(x.2, y.2, "{} loss, uninterrupted vs resumed, step {}", x.1, x.0);
     }
+    // The final weights, running statistics included, are the same.
+    assert!(tensors(&whole) == tensors(&split), "final weights differ");
 }
 
 #[test]
@@ -297,4 +305,42 @@ fn resume_refuses_other_data_and_foreign_checkpoints() {
     assert!(e.contains("says step 999 of a run of 4 steps"), "{e}");
     std::fs::write(run.join("resume/state.json"), mine).unwrap();
     assert_eq!(train(&run, &ds, &resume, &mut Silent).unwrap().steps, 4);
+}
+
+/// A run killed before its first checkpoint holds only `config.json` and `metrics.csv`: both a
+/// rerun and `--resume` start it over, with nothing deleted by hand, and end as an
+/// uninterrupted run does (issue 21 item 8; before: "run directory exists" and "state.json:
+/// no such file").
+#[test]
+fn a_run_killed_before_its_first_checkpoint_starts_over() {
+    let _guard = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&dataset(tmp.path(), 30, 64)).unwrap();
+    let req = request(ModelKind::FastLewm, 3, 4, 1e-3);
+    let whole = tmp.path().join("whole");
+    train(&whole, &ds, &req, &mut Silent).unwrap();
+    let killed = |name: &str| {
+        let run = tmp.path().join(name);
+        std::fs::create_dir(&run).unwrap();
+        std::fs::copy(whole.join("config.json"), run.join("config.json")).unwrap();
+        let header = std::fs::read_to_string(whole.join("metrics.csv")).unwrap();
+        std::fs::write(
+            run.join("metrics.csv"),
+            header.lines().next().unwrap().to_string() + "\n",
+        )
+        .unwrap();
+        run
+    };
+    for resume in [false, true] {
+        let run = killed(if resume { "resumed" } else { "rerun" });
+        let done = train(&run, &ds, &TrainRequest { resume, ..req.clone() }, &mut Silent).unwrap();
+        assert_eq!(done.steps, 3);
+        assert_eq!(metrics(&run), metrics(&whole), "resume {resume}");
+        assert!(tensors(&run) == tensors(&whole), "resume {resume}: weights differ");
+    }
+    // A directory with anything else in it is still refused.
+    let other = killed("other");
+    std::fs::write(other.join("notes.txt"), b"mine").unwrap();
+    let e = train(&other, &ds, &req, &mut Silent).unwrap_err().to_string();
+    assert!(e.contains("not empty"), "{e}");
 }

@@ -77,28 +77,10 @@ fn stage(n: usize, what: &str) {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let r = Recipe::new(a.quick);
-    let parent = a
-        .out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent)?;
-    let name = a
-        .out
-        .file_name()
-        .ok_or_else(|| anyhow::anyhow!("{}: not a directory name", a.out.display()))?;
-    let work = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-    let _ = std::fs::remove_dir_all(&work);
-    std::fs::create_dir_all(&work)?;
-    let result = run_in(&a, &r, &work);
-    if result.is_err() {
-        let _ = std::fs::remove_dir_all(&work);
-    }
-    let reports = result?;
-    if a.out.exists() {
-        std::fs::remove_dir_all(&a.out).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
-    }
-    std::fs::rename(&work, &a.out).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
+    // Staged beside the output (fastlewm-files): removed on error or interrupt.
+    let work = fastlewm_files::Staging::dir(&a.out).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
+    let reports = run_in(&a, &r, work.path())?;
+    work.commit().map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
     println!();
     print!("{}", summary_markdown(&reports));
     println!(

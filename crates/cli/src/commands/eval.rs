@@ -114,16 +114,10 @@ fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) ->
     Ok(report)
 }
 
-/// Writes JSON through a temporary name.
+/// Writes JSON whole or not at all (fastlewm-files).
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
-    }
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")
-        .map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    Ok(())
+    let text = serde_json::to_string_pretty(value)? + "\n";
+    fastlewm_files::write_file(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {

@@ -426,9 +426,7 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         },
     )?;
     let path = l.root.join("report.md");
-    let tmp = l.root.join("report.md.tmp");
-    std::fs::write(&tmp, &md).map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    fastlewm_files::write_file(&path, md.as_bytes()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(md)
 }
 
