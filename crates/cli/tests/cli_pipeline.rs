@@ -331,23 +331,18 @@ fn unusable_settings_fail_in_one_line_and_write_nothing() {
         "2",
     ]);
     assert_eq!(code, 0, "{err}");
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["--episodes", "0"], "0 evaluation episodes"),
         (&["--beta", "nan"], "the self-consistency weight is NaN"),
         (&["--beta=-1"], "the self-consistency weight is -1"),
+        // Refused up front with the size it would need, not by the allocator.
+        (&["--samples", "1000000000"], "1000000000 candidates per iteration would need about"),
     ];
     for (flags, want) in cases {
-        let mut args = vec![
-            "eval",
-            "--run",
-            run_s,
-            "--data",
-            ds_s,
-            "--samples",
-            "10",
-            "--elites",
-            "2",
-        ];
+        let mut args = vec!["eval", "--run", run_s, "--data", ds_s, "--elites", "2"];
+        if !flags.contains(&"--samples") {
+            args.extend_from_slice(&["--samples", "10"]);
+        }
         args.extend_from_slice(flags);
         let json = tmp.path().join("eval.json");
         args.extend_from_slice(&["--out", json.to_str().unwrap()]);

@@ -120,6 +120,10 @@ impl Optimiser for CemConfig {
         self.horizon
     }
 
+    fn batch(&self) -> usize {
+        self.samples
+    }
+
     fn check(&self) -> Result<(), String> {
         if self.samples == 0 || self.elites == 0 || self.horizon == 0 {
             return Err(format!(

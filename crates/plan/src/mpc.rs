@@ -45,6 +45,18 @@ pub struct Planner {
     pub stats: ActionStats,
 }
 
+const GIB: f64 = (1u64 << 30) as f64;
+/// The widest activation row of the paper-size models (their MLPs' hidden width).
+const WIDEST_LAYER: u64 = 2048;
+
+/// `MemAvailable` of `/proc/meminfo`, in bytes (None where it cannot be read).
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 impl Planner {
     /// LeWM's planner: CEM with `cem`.
     pub fn cem(cem: CemConfig, beta: f32, frameskip: usize, stats: ActionStats) -> Self {
@@ -67,7 +79,27 @@ impl Planner {
                 self.beta
             )));
         }
+        let need = self.batch_bytes();
+        if let Some(have) = available_memory()
+            && need > have
+        {
+            return Err(PlanError::Unsupported(format!(
+                "{} candidates per iteration would need about {:.1} GiB (actions and the model's \
+                 activations), more than the {:.1} GiB available: use fewer samples",
+                self.optimiser.batch(),
+                need as f64 / GIB,
+                have as f64 / GIB
+            )));
+        }
         Ok(())
+    }
+
+    /// What one cost call holds, estimated: per candidate and action block its actions and
+    /// a few activation rows of the widest layer (2048 wide in the paper's models), in f32.
+    fn batch_bytes(&self) -> u64 {
+        let block_dim = (self.frameskip * self.stats.dim()) as u64;
+        let per_candidate = self.horizon() as u64 * (block_dim + 4 * WIDEST_LAYER) * 4;
+        (self.optimiser.batch() as u64).saturating_mul(per_candidate)
     }
 
     /// Action blocks per plan (H).

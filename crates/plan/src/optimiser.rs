@@ -19,6 +19,10 @@ pub trait Optimiser: Debug + Send + Sync {
     fn name(&self) -> &'static str;
     /// Action blocks per plan (H).
     fn horizon(&self) -> usize;
+    /// The most candidates one cost call evaluates (what the model must hold at once).
+    fn batch(&self) -> usize {
+        1
+    }
     /// Whether the settings can run (the planner asks before every solve), as the one-line
     /// reason they cannot.
     fn check(&self) -> Result<(), String> {
