@@ -336,7 +336,10 @@ fn unusable_settings_fail_in_one_line_and_write_nothing() {
         (&["--beta", "nan"], "the self-consistency weight is NaN"),
         (&["--beta=-1"], "the self-consistency weight is -1"),
         // Refused up front with the size it would need, not by the allocator.
-        (&["--samples", "1000000000"], "1000000000 candidates per iteration would need about"),
+        (
+            &["--samples", "1000000000"],
+            "1000000000 candidates per iteration would need about",
+        ),
     ];
     for (flags, want) in cases {
         let mut args = vec!["eval", "--run", run_s, "--data", ds_s, "--elites", "2"];

@@ -7,6 +7,7 @@ mod clips;
 mod collect;
 mod dataset;
 mod error;
+pub mod memory;
 mod meta;
 mod normalise;
 pub mod npy;

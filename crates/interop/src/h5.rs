@@ -131,7 +131,9 @@ impl H5Source {
             ("ep_len", None),
         ] {
             let (_, shape, dtype) = column(name)?;
-            let fits = shape.len() == 1 && len.is_none_or(|n| shape[0] == n) && is_int(&dtype);
+            // Episodes hold a row each at least: more episodes than rows is a corrupt header
+            // (and would be read whole).
+            let fits = shape.len() == 1 && len.map_or(shape[0] <= rows, |n| shape[0] == n) && is_int(&dtype);
             if !fits {
                 let want = len.map_or("E".to_string(), |n| n.to_string());
                 return Err(err(format!(
@@ -141,6 +143,17 @@ impl H5Source {
         }
         let read_ints = |name: &str| -> Result<Vec<i64>, InteropError> {
             let ds = file.dataset(name).map_err(|e| err(e.to_string()))?;
+            let need = ds.size() as u64 * 8;
+            if let Some(have) = fastlewm_data::memory::available_memory()
+                && need > have
+            {
+                return Err(err(format!(
+                    "column `{name}` claims {} values ({}), more than the {} available: a corrupt header?",
+                    ds.size(),
+                    fastlewm_data::memory::gib(need),
+                    fastlewm_data::memory::gib(have)
+                )));
+            }
             ds.read_raw::<i64>().map_err(|e| err(format!("column `{name}`: {e}")))
         };
         let (ep_offset, ep_len) = (read_ints("ep_offset")?, read_ints("ep_len")?);
@@ -192,6 +205,24 @@ impl H5Source {
                 }),
                 _ => skipped.push(format!("{name} ({dtype} {shape:?}: not a per-row numeric column)")),
             }
+        }
+        // What one import block holds (frames, actions, states, indices, a resized copy), from
+        // the header's sizes: a corrupt header must be an error here, not an aborted allocation.
+        let block = chunk_rows
+            .saturating_mul(PIXEL_CHUNK_ROWS.div_ceil(chunk_rows))
+            .min(rows) as u128;
+        let widths: u128 = state_columns.iter().map(|c| c.width as u128).sum();
+        let row_bytes = 2 * (image_size as u128).pow(2) * 3 + 4 * (action_dim as u128 + widths) + 16;
+        let need = block.saturating_mul(row_bytes);
+        if let Some(have) = fastlewm_data::memory::available_memory()
+            && need > have as u128
+        {
+            return Err(err(format!(
+                "{block} rows of {image_size} px frames, {action_dim}-d actions and {widths} state values \
+                 would need {}, more than the {} available: a corrupt header?",
+                fastlewm_data::memory::gib(need.min(u64::MAX as u128) as u64),
+                fastlewm_data::memory::gib(have)
+            )));
         }
         let env = file
             .attr("env")

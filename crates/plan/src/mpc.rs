@@ -45,17 +45,8 @@ pub struct Planner {
     pub stats: ActionStats,
 }
 
-const GIB: f64 = (1u64 << 30) as f64;
 /// The widest activation row of the paper-size models (their MLPs' hidden width).
 const WIDEST_LAYER: u64 = 2048;
-
-/// `MemAvailable` of `/proc/meminfo`, in bytes (None where it cannot be read).
-fn available_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
 
 impl Planner {
     /// LeWM's planner: CEM with `cem`.
@@ -80,15 +71,15 @@ impl Planner {
             )));
         }
         let need = self.batch_bytes();
-        if let Some(have) = available_memory()
+        if let Some(have) = fastlewm_data::memory::available_memory()
             && need > have
         {
             return Err(PlanError::Unsupported(format!(
-                "{} candidates per iteration would need about {:.1} GiB (actions and the model's \
-                 activations), more than the {:.1} GiB available: use fewer samples",
+                "{} candidates per iteration would need about {} (actions and the model's \
+                 activations), more than the {} available: use fewer samples",
                 self.optimiser.batch(),
-                need as f64 / GIB,
-                have as f64 / GIB
+                fastlewm_data::memory::gib(need),
+                fastlewm_data::memory::gib(have)
             )));
         }
         Ok(())
