@@ -376,7 +376,7 @@ fn column(dir: &Path, name: &str) -> Result<NpyArray, InteropError> {
     Ok(NpyArray::open(&dir.join(format!("{name}.npy")))?)
 }
 
-/// Writes `ds` as an SWM file at `out` (through `out.tmp`): pixels Blosc-lz4 (clevel 5, byte
+/// Writes `ds` as an SWM file at `out` (staged, fastlewm-files): pixels Blosc-lz4 (clevel 5, byte
 /// shuffle) in chunks of 100 rows, the other columns uncompressed, plus a root attribute `env`.
 /// `progress(rows_done)` is called after each pixel chunk.
 pub fn export_h5(ds: &Dataset, out: &Path, force: bool, progress: &mut dyn FnMut(usize)) -> Result<(), InteropError> {
