@@ -34,11 +34,23 @@ fn import(file: &Path, out: &Path, o: &ImportOptions) -> Result<Dataset, String>
 fn h5py_blosc_file_imports_with_every_column() {
     let tmp = tempfile::tempdir().unwrap();
     let src = H5Source::open(&fixture()).unwrap();
-    assert_eq!((src.rows, src.image_size, src.action_dim), (21, 16, 2));
-    assert_eq!(src.episode_column, "episode_idx");
-    let states: Vec<(&str, usize)> = src.state_columns.iter().map(|c| (c.name.as_str(), c.width)).collect();
+    assert_eq!(
+        (src.layout.rows, src.layout.image_size, src.layout.action_dim),
+        (21, 16, 2)
+    );
+    assert_eq!(src.layout.episode_column, "episode_idx");
+    let states: Vec<(&str, usize)> = src
+        .layout
+        .state_columns
+        .iter()
+        .map(|c| (c.name.as_str(), c.width))
+        .collect();
     assert_eq!(states, [("proprio", 2), ("reward", 1), ("state", 3)]);
-    assert!(src.skipped.iter().any(|s| s.starts_with("goal")), "{:?}", src.skipped);
+    assert!(
+        src.layout.skipped.iter().any(|s| s.starts_with("goal")),
+        "{:?}",
+        src.layout.skipped
+    );
     let out = tmp.path().join("ds");
     let mut seen = Vec::new();
     src.import(&out, &opts("pusht"), &mut |r| seen.push(r)).unwrap();
@@ -176,7 +188,7 @@ fn export_then_import_gives_identical_columns() {
             .contains("already exists")
     );
     let src = H5Source::open(&file).unwrap();
-    assert_eq!(src.env.as_deref(), Some("two-room"));
+    assert_eq!(src.layout.env.as_deref(), Some("two-room"));
     let back = import(&file, &tmp.path().join("back"), &opts("two-room")).unwrap();
     for c in COLUMNS {
         let a = NpyArray::open(&ds.dir.join(format!("{c}.npy"))).unwrap();
@@ -275,6 +287,58 @@ fn broken_pixel_chunk_is_named_with_its_rows() {
     std::fs::write(&file, bytes).unwrap();
     let e = import_error(&file, tmp.path());
     assert!(e.contains("column `pixels` rows 100..200"), "{e}");
+}
+
+/// libhdf5 crashing inside the reader process (as it does on some corrupt files) is the
+/// one-line error of this process, and the import leaves nothing behind.
+#[test]
+fn reader_crash_is_an_error_and_leaves_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = exported(tmp.path());
+    let src = H5Source::open(&file).unwrap();
+    let pid = src.reader_pid() as i32;
+    assert!(pid > 0 && pid as u32 != std::process::id());
+    // SIGABRT, as libhdf5's failed assertions raise it (a SIGSEGV sent by kill is absorbed
+    // once by Rust's stack-overflow handler; a real fault is not).
+    // SAFETY: signals the reader child of this test.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGABRT) }, 0);
+    let out = tmp.path().join("imported");
+    let e = src
+        .import(&out, &opts("two-room"), &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("the HDF5 library crashed (signal 6: SIGABRT) reading rows 0..100"),
+        "{e}"
+    );
+    assert!(e.starts_with(&file.display().to_string()) && !e.contains('\n'), "{e}");
+    assert!(!out.exists());
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "staging left behind: {left:?}");
+    drop(src);
+    // Reaped: no zombie of the reader stays.
+    assert_eq!(unsafe { libc::kill(pid, 0) }, -1);
+}
+
+/// Two sources open at once each have their own reader; closing the first does not wait on
+/// the second (whose child must not hold the first's pipes).
+#[test]
+fn readers_of_two_files_are_independent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = exported(tmp.path());
+    let first = H5Source::open(&file).unwrap();
+    let second = H5Source::open(&fixture()).unwrap();
+    assert_ne!(first.reader_pid(), second.reader_pid());
+    drop(first);
+    let ds = second
+        .import(&tmp.path().join("b"), &opts("pusht"), &mut |_| {})
+        .unwrap();
+    assert_eq!(ds.frames, 21);
 }
 
 #[test]

@@ -129,7 +129,7 @@ pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
     let env = a
         .env
         .clone()
-        .or_else(|| src.env.clone())
+        .or_else(|| src.layout.env.clone())
         .or_else(|| fastlewm_env::env_from_file_name(&a.file).map(str::to_string))
         .ok_or_else(|| {
             anyhow::anyhow!(
@@ -149,7 +149,7 @@ pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
         image_size: a.image_size,
         force: a.force,
     };
-    let pb = crate::progress::bar(src.rows as u64, "rows");
+    let pb = crate::progress::bar(src.layout.rows as u64, "rows");
     let start = Instant::now();
     let meta = src.import(&a.out, &opts, &mut |r| pb.set_position(r as u64))?;
     pb.finish_and_clear();
@@ -170,8 +170,8 @@ pub fn import_h5_cmd(a: ImportH5Args) -> anyhow::Result<()> {
         meta.frames as f64 / secs,
         mb / secs
     );
-    if !src.skipped.is_empty() {
-        println!("not imported: {}", src.skipped.join(", "));
+    if !src.layout.skipped.is_empty() {
+        println!("not imported: {}", src.layout.skipped.join(", "));
     }
     Ok(())
 }
