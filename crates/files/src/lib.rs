@@ -71,6 +71,28 @@ pub fn staging_name(target: &Path, pid: u32) -> io::Result<PathBuf> {
     Ok(parent.join(format!(".{name}.tmp-{pid}")))
 }
 
+/// Swaps two paths atomically (both must exist).
+fn exchange(a: &Path, b: &Path) -> io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).map_err(io::Error::other);
+    let (a, b) = (c(a)?, c(b)?);
+    // SAFETY: two NUL-terminated paths relative to the working directory.
+    let r = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
 /// Whether process `pid` runs (signal 0: exists, whoever owns it).
 fn alive(pid: u32) -> bool {
     let Ok(pid) = libc::pid_t::try_from(pid) else {
@@ -93,7 +115,9 @@ pub fn sweep_stale(target: &Path) -> Vec<PathBuf> {
     };
     for e in entries.flatten() {
         let file = e.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) else {
+        // `.NAME.tmp-PID`, or `.NAME.tmp-PID.old` (an old output moved aside by a commit).
+        let pid = file.strip_prefix(&prefix).map(|p| p.strip_suffix(".old").unwrap_or(p));
+        let Some(pid) = pid.and_then(|p| p.parse::<u32>().ok()) else {
             continue;
         };
         if pid != std::process::id() && !alive(pid) {
@@ -162,19 +186,48 @@ impl Staging {
         &self.target
     }
 
-    /// Syncs the staged output, removes what `target` held (the caller decided it may go:
-    /// fastlewm's own output, checked beforehand), renames, and syncs the parent directory.
+    /// Syncs the staged output, puts it in place of what `target` held (the caller decided it
+    /// may go: fastlewm's own output, checked beforehand), and syncs the parent directory.
+    /// A directory replaces a directory by an atomic exchange where the file system has one
+    /// (Linux `renameat2`), else by moving the old one aside first: at no moment is the old
+    /// output deleted before the new one has its name.
     pub fn commit(mut self) -> io::Result<()> {
         sync_tree(&self.path)?;
+        let (parent, _) = split(&self.target)?;
         if self.target.is_dir() && self.path.is_dir() {
-            std::fs::remove_dir_all(&self.target)?;
+            if exchange(&self.path, &self.target).is_ok() {
+                // The staging name now holds the old output (still registered: an interrupt
+                // from here on removes it, as intended).
+                remove(&self.path);
+            } else {
+                replace_moving_aside(&self.path, &self.target)?;
+            }
+        } else {
+            std::fs::rename(&self.path, &self.target)?;
         }
-        std::fs::rename(&self.path, &self.target)?;
         self.done = true;
         unregister(&self.path);
-        let (parent, _) = split(&self.target)?;
         File::open(&parent)?.sync_all()
     }
+}
+
+/// Replaces directory `target` by `staged`: the old one is renamed to `STAGED.old` first (swept
+/// as stale if the process dies here), then removed once `staged` has the name.
+fn replace_moving_aside(staged: &Path, target: &Path) -> io::Result<()> {
+    let mut aside = staged.as_os_str().to_os_string();
+    aside.push(".old");
+    let aside = PathBuf::from(aside);
+    std::fs::rename(target, &aside)?;
+    register(&aside);
+    let moved = std::fs::rename(staged, target);
+    if moved.is_err() {
+        // Put the old output back rather than leave the target missing.
+        let _ = std::fs::rename(&aside, target);
+    } else {
+        remove(&aside);
+    }
+    unregister(&aside);
+    moved
 }
 
 impl Drop for Staging {
@@ -252,6 +305,23 @@ mod tests {
     }
 
     #[test]
+    fn a_directory_moved_aside_is_replaced_whole() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (staged, out) = (tmp.path().join(".run.tmp-1"), tmp.path().join("run"));
+        std::fs::create_dir(&staged).unwrap();
+        std::fs::write(staged.join("new"), b"1").unwrap();
+        std::fs::create_dir(&out).unwrap();
+        std::fs::write(out.join("old"), b"0").unwrap();
+        replace_moving_aside(&staged, &out).unwrap();
+        assert!(out.join("new").is_file() && !out.join("old").exists());
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1);
+        // A staged output that cannot take the name leaves the old one where it was.
+        let e = replace_moving_aside(&tmp.path().join(".run.tmp-2"), &out);
+        assert!(e.is_err() && out.join("new").is_file());
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1);
+    }
+
+    #[test]
     fn stale_staging_of_dead_processes_is_swept_and_live_ones_are_kept() {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path().join("data");
@@ -262,13 +332,18 @@ mod tests {
         let stale = staging_name(&out, dead).unwrap();
         std::fs::create_dir(&stale).unwrap();
         std::fs::write(stale.join("pixels.npy"), b"partial").unwrap();
+        // An old output a killed commit had moved aside.
+        let mut aside = stale.clone().into_os_string();
+        aside.push(".old");
+        let aside = PathBuf::from(aside);
+        std::fs::create_dir(&aside).unwrap();
         // PID 1 runs; a name that only looks similar is not ours to touch.
         let live = staging_name(&out, 1).unwrap();
         std::fs::create_dir(&live).unwrap();
         let other = tmp.path().join(".data.tmp-notapid");
         std::fs::create_dir(&other).unwrap();
         let s = Staging::dir(&out).unwrap();
-        assert!(!stale.exists(), "stale staging kept");
+        assert!(!stale.exists() && !aside.exists(), "stale staging kept");
         assert!(live.exists() && other.exists());
         drop(s);
     }
