@@ -67,8 +67,52 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let data = out.join("data");
     let (code, stdout, stderr) = quick_eval(&run, &data, &["--beta", "1", "--out", json.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("| two-room | fast-lewm | full | 1 |"), "{stdout}");
+    assert!(stdout.contains("| two-room | fast-lewm | full | cem | 1 |"), "{stdout}");
     assert!(json.is_file());
+    // The other optimisers behind the same seam, recorded in the report with their settings;
+    // a receding horizon of 2 blocks replans more often (25 env steps per plan before).
+    for (planner, key, extra) in [
+        ("icem", "noise_exponent", ["--noise-exponent", "1"]),
+        ("mppi", "temperature", ["--temperature", "0.2"]),
+    ] {
+        let (code, stdout, stderr) = quick_eval(
+            &run,
+            &data,
+            &[
+                &[
+                    "--planner",
+                    planner,
+                    "--receding-horizon",
+                    "2",
+                    "--out",
+                    json.to_str().unwrap(),
+                ],
+                &extra[..],
+            ]
+            .concat(),
+        );
+        assert_eq!(code, 0, "{planner}: {stderr}");
+        assert!(
+            stdout.contains(&format!("| two-room | fast-lewm | full | {planner} |")),
+            "{stdout}"
+        );
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(
+            (r["planner"].as_str(), r["receding_horizon"].as_u64()),
+            (Some(planner), Some(2))
+        );
+        assert!(r["planner_settings"][key].is_number(), "{r}");
+        assert!(r["timing"]["candidates_per_plan"].as_f64().unwrap() > 0.0);
+        let plans = r["timing"]["plans"].as_u64().unwrap();
+        let steps = r["per_episode"][0]["steps_used"].as_u64().unwrap();
+        assert!(plans >= steps.div_ceil(10), "{plans} plans for {steps} steps");
+    }
+    let (code, _, stderr) = quick_eval(&run, &data, &["--temperature", "0.2"]);
+    assert_eq!(code, 1);
+    assert!(
+        stderr.contains("--temperature is not a setting of --planner cem"),
+        "{stderr}"
+    );
     // Probes and open-loop curves of the trained runs.
     let (code, stdout, stderr) = fastlewm(&[
         "probe",
@@ -209,7 +253,7 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let lewm = out.join("lewm");
     let (code, stdout, stderr) = quick_eval(&lewm, &data, &["--engine", "burn"]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("| two-room | lewm | full | 0 |"), "{stdout}");
+    assert!(stdout.contains("| two-room | lewm | full | cem | 0 |"), "{stdout}");
 }
 
 #[test]

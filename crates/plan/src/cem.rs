@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::optimiser::{Optimiser, Solution};
+use crate::optimiser::{Optimiser, Problem, Solution};
 
 /// CEM budget and shape; the defaults are the paper's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -140,29 +140,20 @@ impl Optimiser for CemConfig {
         Ok(())
     }
 
-    fn solve(&self, block_dim: usize, seed: u64, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
-        solve(self, block_dim, seed, cost)
+    fn settings(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("plain numbers")
+    }
+
+    /// LeWM's CEM starts every plan from mean 0 and std `init_std`: `problem.warm` is unused.
+    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
+        solve(self, problem.block_dim, problem.seed, cost)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn quadratic(target: &[f32]) -> impl FnMut(&[f32], usize) -> Vec<f32> + '_ {
-        move |c, n| {
-            let d = target.len();
-            (0..n)
-                .map(|i| {
-                    c[i * d..(i + 1) * d]
-                        .iter()
-                        .zip(target)
-                        .map(|(x, t)| (x - t).powi(2))
-                        .sum()
-                })
-                .collect()
-        }
-    }
+    use crate::testing::{quadratic, two_wells};
 
     #[test]
     fn minimises_a_quadratic_to_its_optimum() {
@@ -180,6 +171,22 @@ mod tests {
             r.best_cost.windows(2).all(|w| w[1] <= w[0] + 1e-6),
             "candidate 0 keeps the mean: best never worsens much"
         );
+    }
+
+    #[test]
+    fn finds_the_deeper_of_two_wells() {
+        let cfg = CemConfig {
+            horizon: 1,
+            ..Default::default()
+        };
+        for seed in 0..10 {
+            let r = solve(&cfg, 2, seed, two_wells(2));
+            assert!(
+                r.plan.iter().all(|v| (v - 1.5).abs() < 0.1),
+                "seed {seed}: {:?}",
+                r.plan
+            );
+        }
     }
 
     #[test]

@@ -58,6 +58,9 @@ pub struct TimingReport {
     pub dynamics_per_plan_s: f64,
     pub cem_per_plan_s: f64,
     pub model_calls_per_candidate: usize,
+    /// Candidate plans evaluated per plan (the planner's budget).
+    #[serde(default)]
+    pub candidates_per_plan: f64,
 }
 
 /// Everything `fastlewm eval` writes.
@@ -66,6 +69,14 @@ pub struct EvalReport {
     pub env: String,
     pub model: String,
     pub variant: String,
+    /// The optimiser (`cem`, `icem`, `mppi`) and its settings.
+    #[serde(default = "default_planner")]
+    pub planner: String,
+    #[serde(default)]
+    pub planner_settings: serde_json::Value,
+    /// Action blocks executed per plan (LeWM: the horizon).
+    #[serde(default)]
+    pub receding_horizon: usize,
     pub beta: f32,
     /// Blocks per self-consistency hop (read only when beta is not 0).
     #[serde(default)]
@@ -77,6 +88,10 @@ pub struct EvalReport {
     pub random_success_rate: f64,
     pub timing: TimingReport,
     pub per_episode: Vec<EpisodeRecord>,
+}
+
+fn default_planner() -> String {
+    "cem".into()
 }
 
 /// Sets `env` to the pair's start state with the goal row's state as goal.
@@ -187,6 +202,9 @@ pub fn evaluate(
         env: ds.meta.env.clone(),
         model: names.0.to_string(),
         variant: names.1.to_string(),
+        planner: planner.optimiser.name().into(),
+        planner_settings: planner.optimiser.settings(),
+        receding_horizon: planner.executed_blocks(),
         beta: planner.beta,
         consistency_blocks: planner.hops.clone(),
         episodes: n,
@@ -201,6 +219,7 @@ pub fn evaluate(
             dynamics_per_plan_s: timing.dynamics.as_secs_f64() / plans,
             cem_per_plan_s: timing.total.as_secs_f64() / plans,
             model_calls_per_candidate: model.model_calls_per_candidate(planner.horizon()),
+            candidates_per_plan: timing.candidates as f64 / plans,
         },
         per_episode: records,
     })
@@ -209,14 +228,15 @@ pub fn evaluate(
 /// A Markdown table of several reports (one row per report).
 pub fn markdown_table(reports: &[EvalReport]) -> String {
     let mut s = String::from(
-        "| env | model | variant | beta | success | do-nothing | random | calls/cand | dynamics/plan (s) | CEM/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | model | variant | planner | beta | success | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         s += &format!(
-            "| {} | {} | {} | {} | {}/{} ({:.0}%) | {:.0}% | {:.0}% | {} | {:.3} | {:.3} |\n",
+            "| {} | {} | {} | {} | {} | {}/{} ({:.0}%) | {:.0}% | {:.0}% | {} | {:.0} | {:.3} | {:.3} |\n",
             r.env,
             r.model,
             r.variant,
+            r.planner,
             r.beta,
             r.successes,
             r.episodes,
@@ -224,6 +244,7 @@ pub fn markdown_table(reports: &[EvalReport]) -> String {
             100.0 * r.noop_success_rate,
             100.0 * r.random_success_rate,
             r.timing.model_calls_per_candidate,
+            r.timing.candidates_per_plan,
             r.timing.dynamics_per_plan_s,
             r.timing.cem_per_plan_s
         );

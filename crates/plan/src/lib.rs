@@ -1,16 +1,22 @@
-//! Goal-conditioned planning with a latent world model: the planner seam ([`Optimiser`], CEM
-//! the default), costs, MPC and LeWM's evaluation protocol. Generic over
+//! Goal-conditioned planning with a latent world model: the planner seam ([`Optimiser`]: CEM
+//! the default, iCEM, MPPI), costs, MPC and LeWM's evaluation protocol. Generic over
 //! [`fastlewm_infer::PlanningModel`], so it compiles without the ML stack.
 
 pub mod cem;
 pub mod cost;
 mod error;
 pub mod eval;
+pub mod icem;
 pub mod mpc;
+pub mod mppi;
 pub mod optimiser;
+#[cfg(test)]
+mod testing;
 
 pub use cem::CemConfig;
 pub use error::PlanError;
 pub use eval::{EvalConfig, EvalReport, evaluate, markdown_table};
+pub use icem::IcemConfig;
 pub use mpc::{PlanTiming, Planner};
-pub use optimiser::{Optimiser, Solution};
+pub use mppi::MppiConfig;
+pub use optimiser::{Optimiser, Problem, Solution};

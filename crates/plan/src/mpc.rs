@@ -1,6 +1,7 @@
 //! Model-predictive control: plan from the current frame (CEM unless another optimiser is
-//! chosen), execute the whole plan (receding horizon = all H blocks, H x frameskip env steps),
-//! replan, until success or budget.
+//! chosen), execute the first `receding` blocks of the plan (LeWM: all H blocks, H x frameskip
+//! env steps), replan from the new frame with the rest of the plan as warm start, until success
+//! or budget.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -12,7 +13,7 @@ use fastlewm_infer::PlanningModel;
 use crate::PlanError;
 use crate::cem::CemConfig;
 use crate::cost::{DynamicsTimer, default_hops, plan_costs};
-use crate::optimiser::Optimiser;
+use crate::optimiser::{Optimiser, Problem};
 
 /// Accumulated planning time, split as in the paper's efficiency table.
 #[derive(Debug, Default, Clone, Copy)]
@@ -22,6 +23,8 @@ pub struct PlanTiming {
     /// The whole solve: image encoding, sampling, dynamics, costs, data handling.
     pub total: Duration,
     pub plans: usize,
+    /// Candidate plans whose cost was evaluated (the budget planners are compared at).
+    pub candidates: usize,
 }
 
 impl PlanTiming {
@@ -29,6 +32,7 @@ impl PlanTiming {
         self.dynamics += other.dynamics;
         self.total += other.total;
         self.plans += other.plans;
+        self.candidates += other.candidates;
     }
 }
 
@@ -43,6 +47,18 @@ pub struct Planner {
     pub hops: Vec<usize>,
     pub frameskip: usize,
     pub stats: ActionStats,
+    /// Action blocks executed per plan before replanning (`None`: all H, LeWM's protocol).
+    pub receding: Option<usize>,
+}
+
+/// One solved plan: the env actions, the z-scored plan (for the next warm start) and timing.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// `horizon * frameskip` primitive actions in env units.
+    pub actions: Vec<Vec<f32>>,
+    /// `[horizon, block_dim]`, z-scored.
+    pub z: Vec<f32>,
+    pub timing: PlanTiming,
 }
 
 /// The widest activation row of the paper-size models (their MLPs' hidden width).
@@ -51,13 +67,24 @@ const WIDEST_LAYER: u64 = 2048;
 impl Planner {
     /// LeWM's planner: CEM with `cem`.
     pub fn cem(cem: CemConfig, beta: f32, frameskip: usize, stats: ActionStats) -> Self {
+        Planner::new(Arc::new(cem), beta, frameskip, stats)
+    }
+
+    /// A planner with any optimiser, LeWM's MPC (all H blocks executed) and hops.
+    pub fn new(optimiser: Arc<dyn Optimiser>, beta: f32, frameskip: usize, stats: ActionStats) -> Self {
         Planner {
-            hops: default_hops(cem.horizon),
-            optimiser: Arc::new(cem),
+            hops: default_hops(optimiser.horizon()),
+            optimiser,
             beta,
             frameskip,
             stats,
+            receding: None,
         }
+    }
+
+    /// Blocks executed per plan.
+    pub fn executed_blocks(&self) -> usize {
+        self.receding.unwrap_or(self.horizon())
     }
 
     /// Refuses a planner no plan can use: the optimiser's own budget check, and a
@@ -68,6 +95,14 @@ impl Planner {
             return Err(PlanError::Unsupported(format!(
                 "the self-consistency weight is {}: it must be a finite number >= 0",
                 self.beta
+            )));
+        }
+        if let Some(k) = self.receding
+            && !(1..=self.horizon()).contains(&k)
+        {
+            return Err(PlanError::Unsupported(format!(
+                "a receding horizon of {k} blocks: it must be between 1 and the horizon, {}",
+                self.horizon()
             )));
         }
         let need = self.batch_bytes();
@@ -102,8 +137,8 @@ impl Planner {
         self.stats.dim()
     }
 
-    /// Plans from `frame` (`[S, S, 3]`) toward the goal latent; returns the plan's primitive
-    /// actions in env units (`horizon * frameskip` of them) and the time it took.
+    /// Plans from `frame` (`[S, S, 3]`) toward the goal latent, cold; returns the plan's
+    /// primitive actions in env units (`horizon * frameskip` of them) and the time it took.
     pub fn plan(
         &self,
         model: &mut dyn PlanningModel,
@@ -111,6 +146,20 @@ impl Planner {
         goal: &[f32],
         seed: u64,
     ) -> Result<(Vec<Vec<f32>>, PlanTiming), PlanError> {
+        self.plan_from(model, frame, goal, seed, None)
+            .map(|p| (p.actions, p.timing))
+    }
+
+    /// [`Planner::plan`] from a warm start (the previous plan shifted, `[horizon, block_dim]`
+    /// z-scored), for the optimisers that use one.
+    pub fn plan_from(
+        &self,
+        model: &mut dyn PlanningModel,
+        frame: &[u8],
+        goal: &[f32],
+        seed: u64,
+        warm: Option<&[f32]>,
+    ) -> Result<Plan, PlanError> {
         self.check()?;
         let a = self.action_dim();
         let block = self.frameskip * a;
@@ -133,13 +182,21 @@ impl Planner {
         let mut timer = DynamicsTimer::default();
         let mut failure = None;
         let horizon = self.horizon();
-        let result = self.optimiser.solve(block, seed, &mut |cands, n| match plan_costs(
-            model, &z0, goal, cands, n, horizon, self.beta, &self.hops, &mut timer,
-        ) {
-            Ok(c) => c,
-            Err(e) => {
-                failure.get_or_insert(e);
-                vec![f32::INFINITY; n]
+        let problem = Problem {
+            block_dim: block,
+            action_dim: a,
+            seed,
+            warm,
+        };
+        let mut candidates = 0;
+        let result = self.optimiser.solve(&problem, &mut |cands, n| {
+            candidates += n;
+            match plan_costs(model, &z0, goal, cands, n, horizon, self.beta, &self.hops, &mut timer) {
+                Ok(c) => c,
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    vec![f32::INFINITY; n]
+                }
             }
         });
         if let Some(e) = failure {
@@ -154,14 +211,26 @@ impl Planner {
                 raw
             })
             .collect();
-        Ok((
+        Ok(Plan {
             actions,
-            PlanTiming {
+            z: result.plan,
+            timing: PlanTiming {
                 dynamics: timer.total,
                 total: t0.elapsed(),
                 plans: 1,
+                candidates,
             },
-        ))
+        })
+    }
+
+    /// The warm start after executing `executed` blocks of plan `z`: the rest moved to the
+    /// front, zeros (the prior mean) after it.
+    pub fn shifted(&self, z: &[f32], executed: usize) -> Vec<f32> {
+        let block = self.frameskip * self.action_dim();
+        let mut warm = vec![0f32; z.len()];
+        let keep = z.len().saturating_sub(executed * block);
+        warm[..keep].copy_from_slice(&z[z.len() - keep..]);
+        warm
     }
 }
 
@@ -201,13 +270,16 @@ pub fn run_episode(
     timing.total += t0.elapsed();
     let mut steps = 0;
     let mut replan = 0u64;
+    let mut warm: Option<Vec<f32>> = None;
+    let executed = planner.executed_blocks();
     while steps < budget {
         let frame = env.render(s, s);
         on_frame(&frame.data);
-        let (actions, t) = planner.plan(model, &frame.data, &goal, seed.wrapping_add(replan))?;
-        timing.add(&t);
+        let plan = planner.plan_from(model, &frame.data, &goal, seed.wrapping_add(replan), warm.as_deref())?;
+        timing.add(&plan.timing);
         replan += 1;
-        for a in actions {
+        warm = Some(planner.shifted(&plan.z, executed));
+        for a in plan.actions.into_iter().take(executed * planner.frameskip) {
             if steps == budget {
                 break;
             }

@@ -1,6 +1,6 @@
 //! The planner seam: an optimiser searches z-scored action-block plans against a batched cost.
-//! CEM (`cem.rs`) is LeWM's and the default; other optimisers (iCEM, MPPI, gradient planning)
-//! are one file each implementing [`Optimiser`], and [`crate::Planner`] holds whichever is chosen.
+//! CEM (`cem.rs`) is LeWM's and the default; the others (`icem.rs`, `mppi.rs`) are one file
+//! each implementing [`Optimiser`], and [`crate::Planner`] holds whichever is chosen.
 
 use std::fmt::Debug;
 
@@ -11,6 +11,21 @@ pub struct Solution {
     pub plan: Vec<f32>,
     /// The lowest cost seen in each iteration.
     pub best_cost: Vec<f32>,
+}
+
+/// What one solve is asked: the plan's shape, its seed and where to start.
+#[derive(Debug, Clone, Copy)]
+pub struct Problem<'a> {
+    /// Values per action block (`frameskip * action_dim`).
+    pub block_dim: usize,
+    /// Values per primitive action: a block is `block_dim / action_dim` consecutive actions
+    /// (optimisers that shape noise over time need the time axis).
+    pub action_dim: usize,
+    pub seed: u64,
+    /// The previous MPC step's plan shifted by what was executed (`[horizon, block_dim]`,
+    /// z-scored, zeros where nothing carries over); `None` on an episode's first plan.
+    /// Optimisers that warm-start use it as their initial mean; LeWM's CEM ignores it.
+    pub warm: Option<&'a [f32]>,
 }
 
 /// Minimises a cost over `[horizon, block_dim]` action plans.
@@ -28,7 +43,9 @@ pub trait Optimiser: Debug + Send + Sync {
     fn check(&self) -> Result<(), String> {
         Ok(())
     }
-    /// Searches from `seed`. `cost` receives a batch of candidates `[n, horizon, block_dim]`
+    /// The settings as reports record them (every field, by name).
+    fn settings(&self) -> serde_json::Value;
+    /// Searches one plan. `cost` receives a batch of candidates `[n, horizon, block_dim]`
     /// flattened, with `n`, and returns one cost per candidate (the world model wants batches).
-    fn solve(&self, block_dim: usize, seed: u64, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution;
+    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution;
 }

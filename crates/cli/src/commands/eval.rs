@@ -1,8 +1,9 @@
 use std::path::{Path, PathBuf};
 
 use fastlewm_data::Dataset;
-use fastlewm_plan::{CemConfig, EvalConfig, EvalReport, Planner, evaluate, markdown_table};
+use fastlewm_plan::{EvalConfig, EvalReport, evaluate, markdown_table};
 
+use super::planner_args::PlannerArgs;
 use crate::engine::{EngineChoice, LoadedRun, load_run_for};
 use crate::progress::bar;
 
@@ -34,12 +35,8 @@ pub struct Args {
     /// Env steps per episode.
     #[arg(long, default_value_t = 50)]
     pub budget: usize,
-    #[arg(long, default_value_t = 300)]
-    pub samples: usize,
-    #[arg(long, default_value_t = 30)]
-    pub iterations: usize,
-    #[arg(long, default_value_t = 30)]
-    pub elites: usize,
+    #[command(flatten)]
+    pub planner: PlannerArgs,
     #[command(flatten)]
     pub engine: EngineChoice,
     /// Where to write the JSON report.
@@ -66,9 +63,7 @@ impl Args {
             seed: 42,
             seeds: vec![],
             budget: 50,
-            samples,
-            iterations,
-            elites,
+            planner: PlannerArgs::cem(samples, iterations, elites),
             engine,
             out: None,
         }
@@ -86,13 +81,9 @@ pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
 /// engine once).
 fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) -> anyhow::Result<EvalReport> {
     let run = &loaded.run;
-    let cem = CemConfig {
-        samples: a.samples,
-        iterations: a.iterations,
-        elites: a.elites,
-        ..Default::default()
-    };
-    let mut planner = Planner::cem(cem, a.beta, run.model.frameskip, run.action_stats.clone());
+    let mut planner = a
+        .planner
+        .planner(a.beta, run.model.frameskip, run.action_stats.clone())?;
     if !a.consistency_blocks.is_empty() {
         planner.hops = a.consistency_blocks.clone();
     }

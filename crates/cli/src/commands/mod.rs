@@ -6,6 +6,7 @@ pub mod eval;
 pub mod interop;
 pub mod model_info;
 pub mod openloop;
+pub mod planner_args;
 pub mod probe;
 pub mod suite;
 pub mod train;
