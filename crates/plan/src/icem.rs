@@ -212,10 +212,7 @@ impl Optimiser for IcemConfig {
         let steps = dim / a;
         let noise = ColouredNoise::new(steps, self.noise_exponent);
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
-        let mut mean = match p.warm {
-            Some(w) if w.len() == dim => w.to_vec(),
-            _ => vec![0f32; dim],
-        };
+        let mut mean = p.start(dim);
         let mut std = vec![self.init_std; dim];
         let (mut best, mut best_cost_seen) = (mean.clone(), f32::INFINITY);
         let mut kept: Vec<(Vec<f32>, f32)> = Vec::new();

@@ -103,10 +103,7 @@ impl Optimiser for MppiConfig {
     fn solve(&self, p: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
         let dim = self.horizon * p.block_dim;
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
-        let mut plan = match p.warm {
-            Some(w) if w.len() == dim => w.to_vec(),
-            _ => vec![0f32; dim],
-        };
+        let mut plan = p.start(dim);
         let n = self.samples;
         let k = if self.elites == 0 { n } else { self.elites };
         let mut cands = vec![0f32; n * dim];

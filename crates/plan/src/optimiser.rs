@@ -28,6 +28,16 @@ pub struct Problem<'a> {
     pub warm: Option<&'a [f32]>,
 }
 
+impl Problem<'_> {
+    /// The first mean of a `dim`-value plan: the warm start where it has that length, else 0.
+    pub fn start(&self, dim: usize) -> Vec<f32> {
+        match self.warm {
+            Some(w) if w.len() == dim => w.to_vec(),
+            _ => vec![0f32; dim],
+        }
+    }
+}
+
 /// Minimises a cost over `[horizon, block_dim]` action plans.
 pub trait Optimiser: Debug + Send + Sync {
     /// The name reports and flags use (`cem`).
