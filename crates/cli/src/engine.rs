@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use fastlewm_engine::{EngineKind, Precision, planning_model};
+use fastlewm_engine::{EngineKind, Precision, planning_model, planning_model_with_gradients};
 use fastlewm_infer::PlanningModel;
 use fastlewm_model::WorldModel;
 use fastlewm_train::{RunConfig, RunDir, cpu_device};
@@ -41,20 +41,33 @@ pub struct LoadedRun {
     pub model: Box<dyn PlanningModel>,
 }
 
-/// Loads `RUN/config.json` and `RUN/model.safetensors` onto `choice`.
-pub fn load_run(run_dir: &Path, choice: EngineChoice) -> anyhow::Result<LoadedRun> {
+/// Loads `RUN/config.json` and `RUN/model.safetensors` onto `choice`, with terminal-cost
+/// gradients when `gradients` (gradient planning).
+fn load_run_with(run_dir: &Path, choice: EngineChoice, gradients: bool) -> anyhow::Result<LoadedRun> {
     let dir = RunDir::new(run_dir);
     let run = dir.read_config()?;
     let model = WorldModel::load(&run.model, &dir.weights(), &cpu_device())?;
-    Ok(LoadedRun {
-        model: planning_model(model, choice.engine, choice.precision)?,
-        run,
-    })
+    let model = if gradients {
+        planning_model_with_gradients(model, choice.engine, choice.precision)?
+    } else {
+        planning_model(model, choice.engine, choice.precision)?
+    };
+    Ok(LoadedRun { model, run })
 }
 
-/// [`load_run`] for use on `ds`: the run must have been trained on the dataset's env.
+/// A run for use on `ds`: the run must have been trained on the dataset's env.
 pub fn load_run_for(run_dir: &Path, choice: EngineChoice, ds: &fastlewm_data::Dataset) -> anyhow::Result<LoadedRun> {
-    let loaded = load_run(run_dir, choice)?;
+    load_run_for_planner(run_dir, choice, ds, false)
+}
+
+/// [`load_run_for`], with gradients when the planner descends them.
+pub fn load_run_for_planner(
+    run_dir: &Path,
+    choice: EngineChoice,
+    ds: &fastlewm_data::Dataset,
+    gradients: bool,
+) -> anyhow::Result<LoadedRun> {
+    let loaded = load_run_with(run_dir, choice, gradients)?;
     anyhow::ensure!(
         loaded.run.env == ds.meta.env,
         "{}: dataset is {} but the run {} was trained on {}",

@@ -107,6 +107,28 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
         let steps = r["per_episode"][0]["steps_used"].as_u64().unwrap();
         assert!(plans >= steps.div_ceil(10), "{plans} plans for {steps} steps");
     }
+    // Gradient planning: Adam through burn's gradients beside the fused engine's costs.
+    let (run_s, data_s, json_s) = (run.to_str().unwrap(), data.to_str().unwrap(), json.to_str().unwrap());
+    let grad = [
+        "eval",
+        "--run",
+        run_s,
+        "--data",
+        data_s,
+        "--episodes",
+        "1",
+        "--planner",
+        "grad",
+    ];
+    let (code, stdout, stderr) = fastlewm(&[&grad[..], &["--starts", "4", "--steps", "3", "--out", json_s]].concat());
+    assert_eq!(code, 0, "grad: {stderr}");
+    assert!(stdout.contains("| two-room | fast-lewm | full | grad |"), "{stdout}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // 4 starts scored at the start and after each of 3 steps.
+    assert_eq!(r["timing"]["candidates_per_plan"].as_f64(), Some(16.0), "{r}");
+    let (code, _, stderr) = fastlewm(&[&grad[..], &["--beta", "1"]].concat());
+    assert_eq!(code, 1);
+    assert!(stderr.contains("self-consistency weight must be 0"), "{stderr}");
     let (code, _, stderr) = quick_eval(&run, &data, &["--temperature", "0.2"]);
     assert_eq!(code, 1);
     assert!(

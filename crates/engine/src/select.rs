@@ -8,6 +8,7 @@ use fastlewm_model::{BurnPlanning, WorldModel};
 use crate::bf16::Precision;
 use crate::engine::Engine;
 use crate::error::EngineError;
+use crate::gradients::WithGradients;
 
 /// Which implementation runs the model (`--engine`); the number format is [`Precision`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,5 +67,21 @@ pub fn planning_model(
             ));
         }
         EngineKind::Burn => Box::new(BurnPlanning::new(model, Device::flex())),
+    })
+}
+
+/// [`planning_model`] that can also give terminal-cost gradients (gradient planning): burn's
+/// path has them; the fused engine gets a frozen burn copy of the same weights for them.
+pub fn planning_model_with_gradients(
+    model: WorldModel,
+    kind: EngineKind,
+    precision: Precision,
+) -> Result<Box<dyn PlanningModel>, EngineError> {
+    Ok(match kind {
+        EngineKind::Fused => {
+            let grad = BurnPlanning::new(model.clone(), Device::flex());
+            Box::new(WithGradients::new(planning_model(model, kind, precision)?, grad))
+        }
+        EngineKind::Burn => planning_model(model, kind, precision)?,
     })
 }

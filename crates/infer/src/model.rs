@@ -50,6 +50,27 @@ pub trait PlanningModel {
         let all = self.predict(z, blocks, batch, nblocks)?;
         pick_outputs(&all, batch, p, d, outputs)
     }
+    /// Whether [`PlanningModel::terminal_cost_gradient`] works (gradient planning needs it).
+    fn has_gradients(&self) -> bool {
+        false
+    }
+    /// The terminal costs `||zhat_last - goal||^2` of `batch` candidates from `z0` (`[D]`),
+    /// and their gradients with respect to `blocks` (`[batch, nblocks, block_dim]`, the same
+    /// layout): what gradient planning descends. A model without a backward pass refuses.
+    fn terminal_cost_gradient(
+        &mut self,
+        z0: &[f32],
+        goal: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>), InferError> {
+        let _ = (z0, goal, blocks, batch, nblocks);
+        Err(InferError::Model(format!(
+            "the {} model on this engine has no backward pass, which gradient planning needs",
+            self.names().0
+        )))
+    }
 }
 
 /// Rows `outputs` of every candidate's `[p, d]` latents in `all` (`[batch, p, d]`).

@@ -8,15 +8,21 @@ use fastlewm_infer::{InferError, PlanningModel};
 use crate::encoder::frames_tensor;
 use crate::world_model::WorldModel;
 
-/// A [`WorldModel`] (eval mode) on `device`, seen through [`PlanningModel`].
+/// A [`WorldModel`] (eval mode) on `device`, seen through [`PlanningModel`]; with a frozen
+/// copy on `device`'s autodiff twin, made on first use, for the gradients of gradient planning.
 pub struct BurnPlanning {
     model: WorldModel,
     device: Device,
+    differentiable: Option<WorldModel>,
 }
 
 impl BurnPlanning {
     pub fn new(model: WorldModel, device: Device) -> Self {
-        BurnPlanning { model, device }
+        BurnPlanning {
+            model,
+            device,
+            differentiable: None,
+        }
     }
 
     /// Anchors (one row broadcast to every candidate, or one per candidate) and action blocks
@@ -127,5 +133,47 @@ impl PlanningModel for BurnPlanning {
         }
         let (z, a) = self.inputs(z, blocks, batch, nblocks)?;
         to_vec(self.model.predict_outputs(z, a, outputs).map_err(model_error)?)
+    }
+
+    fn has_gradients(&self) -> bool {
+        true
+    }
+
+    fn terminal_cost_gradient(
+        &mut self,
+        z0: &[f32],
+        goal: &[f32],
+        blocks: &[f32],
+        batch: usize,
+        nblocks: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>), InferError> {
+        let d = self.latent_dim();
+        if z0.len() != d || goal.len() != d {
+            return Err(InferError::shape(format!(
+                "anchor of {} and goal of {} values: expected one latent of {d}",
+                z0.len(),
+                goal.len()
+            )));
+        }
+        let (z, a) = self.inputs(z0, blocks, batch, nblocks)?;
+        let grad_device = self.device.clone().autodiff();
+        // Frozen: no parameter takes a gradient and BatchNorm keeps its running statistics.
+        let model = self
+            .differentiable
+            .get_or_insert_with(|| self.model.clone().to_device(&grad_device).freeze());
+        let a = a.autodiff().require_grad();
+        let last = nblocks / self.model.config().blocks_per_output() - 1;
+        let zhat = model
+            .predict_outputs(z.autodiff(), a.clone(), &[last])
+            .map_err(model_error)?;
+        let g = Tensor::<1>::from_data(TensorData::new(goal.to_vec(), [d]), &self.device)
+            .autodiff()
+            .reshape([1, 1, d]);
+        let costs = (zhat - g).powi_scalar(2).sum_dim(2).reshape([batch]);
+        let grads = costs.clone().sum().backward();
+        let da = a
+            .grad(&grads)
+            .ok_or_else(|| InferError::Model("no gradient reached the action blocks".into()))?;
+        Ok((to_vec(costs)?, to_vec(da)?))
     }
 }

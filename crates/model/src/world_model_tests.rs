@@ -313,3 +313,68 @@ fn checkpoint_round_trip_gives_identical_outputs() {
     let missing = WorldModel::load(&other, &dir.path().join("nope.safetensors"), &Device::flex());
     assert!(missing.is_err());
 }
+
+/// The planner's terminal-cost gradients (gradient planning) match central finite differences
+/// of the same cost through the plain forward, for every model; the running BatchNorm
+/// statistics are used (the frozen copy does not train them).
+#[test]
+fn terminal_cost_gradients_match_finite_differences() {
+    use crate::planning::BurnPlanning;
+    use fastlewm_infer::PlanningModel;
+    for c in all_micro_configs() {
+        let dev = Device::flex();
+        dev.seed(21);
+        let model = WorldModel::new(&c, &dev).unwrap();
+        let mut p = BurnPlanning::new(model, dev.clone());
+        let (d, bd) = (p.latent_dim(), p.block_dim());
+        let nblocks = 5;
+        let batch = 2;
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let z0: Vec<f32> = (0..d).map(|_| next()).collect();
+        let goal: Vec<f32> = (0..d).map(|_| next()).collect();
+        let blocks: Vec<f32> = (0..batch * nblocks * bd).map(|_| next()).collect();
+        let (costs, grads) = p.terminal_cost_gradient(&z0, &goal, &blocks, batch, nblocks).unwrap();
+        let last = nblocks / p.blocks_per_output() - 1;
+        let cost_of = |p: &mut BurnPlanning, b: &[f32]| -> Vec<f32> {
+            let z = p.predict_outputs(&z0, b, batch, nblocks, &[last]).unwrap();
+            (0..batch)
+                .map(|i| {
+                    z[i * d..(i + 1) * d]
+                        .iter()
+                        .zip(&goal)
+                        .map(|(a, g)| (a - g).powi(2))
+                        .sum()
+                })
+                .collect()
+        };
+        let plain = cost_of(&mut p, &blocks);
+        for (a, b) in costs.iter().zip(&plain) {
+            assert!(
+                (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+                "{:?}: cost {a} vs {b}",
+                c.names()
+            );
+        }
+        let h = 1e-2f32;
+        for k in [0, bd + 1, 3 * bd + 2, batch * nblocks * bd - 1] {
+            let (mut up, mut down) = (blocks.clone(), blocks.clone());
+            up[k] += h;
+            down[k] -= h;
+            let i = k / (nblocks * bd);
+            let fd = (cost_of(&mut p, &up)[i] - cost_of(&mut p, &down)[i]) / (2.0 * h);
+            let tol = 2e-2 * fd.abs().max(grads[k].abs()).max(1e-2);
+            assert!(
+                (fd - grads[k]).abs() <= tol,
+                "{:?} value {k}: gradient {} vs finite difference {fd}",
+                c.names(),
+                grads[k]
+            );
+        }
+    }
+}

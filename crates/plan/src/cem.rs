@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::optimiser::{Optimiser, Problem, Solution};
+use crate::optimiser::{Cost, Optimiser, Problem, Solution};
 
 /// CEM budget and shape; the defaults are the paper's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -71,12 +71,17 @@ pub fn lowest(costs: &[f32], k: usize) -> Vec<usize> {
 /// Minimises `cost` over `[horizon, block_dim]` action plans. `cost` receives all
 /// candidates of an iteration at once, `[samples, horizon, block_dim]` flattened, and returns
 /// one cost per candidate (a batched call, as the world model wants it).
-pub fn solve(
+pub fn solve(cfg: &CemConfig, block_dim: usize, seed: u64, cost: impl FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
+    solve_keeping_std(cfg, block_dim, seed, cost).0
+}
+
+/// [`solve`], also returning the final std (the gradient hybrid spreads its starts with it).
+pub fn solve_keeping_std(
     cfg: &CemConfig,
     block_dim: usize,
     seed: u64,
     mut cost: impl FnMut(&[f32], usize) -> Vec<f32>,
-) -> Solution {
+) -> (Solution, Vec<f32>) {
     assert!(
         cfg.samples >= 1 && cfg.elites >= 1 && cfg.elites <= cfg.samples,
         "invalid CEM budget"
@@ -108,7 +113,7 @@ pub fn solve(
         best_cost.push(costs[elite[0]]);
         (mean, std) = elite_stats(&cands, dim, &elite);
     }
-    Solution { plan: mean, best_cost }
+    (Solution { plan: mean, best_cost }, std)
 }
 
 impl Optimiser for CemConfig {
@@ -145,8 +150,8 @@ impl Optimiser for CemConfig {
     }
 
     /// LeWM's CEM starts every plan from mean 0 and std `init_std`: `problem.warm` is unused.
-    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
-        solve(self, problem.block_dim, problem.seed, cost)
+    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn Cost) -> Solution {
+        solve(self, problem.block_dim, problem.seed, |c, n| cost.cost(c, n))
     }
 }
 

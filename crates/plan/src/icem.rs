@@ -20,7 +20,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::cem::{elite_stats, lowest};
-use crate::optimiser::{Optimiser, Problem, Solution};
+use crate::optimiser::{Cost, Optimiser, Problem, Solution};
 
 /// iCEM's budget and shape; the defaults are Pinneri et al.'s, with CEM's population.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -206,7 +206,7 @@ impl Optimiser for IcemConfig {
         serde_json::to_value(self).expect("plain numbers")
     }
 
-    fn solve(&self, p: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
+    fn solve(&self, p: &Problem<'_>, cost: &mut dyn Cost) -> Solution {
         let dim = self.horizon * p.block_dim;
         let a = p.action_dim.max(1);
         let steps = dim / a;
@@ -236,7 +236,7 @@ impl Optimiser for IcemConfig {
                     }
                 }
             }
-            let mut costs = cost(&cands, n);
+            let mut costs = cost.cost(&cands, n);
             assert_eq!(costs.len(), n, "cost function returned the wrong number of costs");
             for (c, v) in &kept {
                 cands.extend_from_slice(c);
@@ -270,16 +270,7 @@ impl Optimiser for IcemConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{quadratic, two_wells};
-
-    fn problem(block_dim: usize, action_dim: usize, seed: u64) -> Problem<'static> {
-        Problem {
-            block_dim,
-            action_dim,
-            seed,
-            warm: None,
-        }
-    }
+    use crate::testing::{problem, quadratic, two_wells};
 
     #[test]
     fn coloured_noise_has_unit_variance_and_the_asked_smoothness() {
@@ -360,7 +351,7 @@ mod tests {
                 warm: Some(&warm),
                 ..problem(2, 1, 7)
             },
-            &mut |c, n| {
+            &mut |c: &[f32], n: usize| {
                 // The last iteration's final candidate is the mean; the first iteration's
                 // candidates are centred on the warm start.
                 first_mean.get_or_insert_with(|| {

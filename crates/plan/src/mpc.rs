@@ -13,7 +13,7 @@ use fastlewm_infer::PlanningModel;
 use crate::PlanError;
 use crate::cem::CemConfig;
 use crate::cost::{DynamicsTimer, default_hops, plan_costs};
-use crate::optimiser::{Optimiser, Problem};
+use crate::optimiser::{Cost, Optimiser, Problem};
 
 /// Accumulated planning time, split as in the paper's efficiency table.
 #[derive(Debug, Default, Clone, Copy)]
@@ -94,6 +94,13 @@ impl Planner {
         if !(self.beta.is_finite() && self.beta >= 0.0) {
             return Err(PlanError::Unsupported(format!(
                 "the self-consistency weight is {}: it must be a finite number >= 0",
+                self.beta
+            )));
+        }
+        if self.optimiser.needs_gradients() && self.beta != 0.0 {
+            return Err(PlanError::Unsupported(format!(
+                "--planner {} descends the terminal cost only: the self-consistency weight must be 0 (got {})",
+                self.optimiser.name(),
                 self.beta
             )));
         }
@@ -179,29 +186,33 @@ impl Planner {
                     .into(),
             ));
         }
-        let mut timer = DynamicsTimer::default();
-        let mut failure = None;
-        let horizon = self.horizon();
+        if self.optimiser.needs_gradients() && !model.has_gradients() {
+            return Err(PlanError::Unsupported(format!(
+                "--planner {} descends gradients, which the {} model on this engine cannot give",
+                self.optimiser.name(),
+                model.names().0
+            )));
+        }
         let problem = Problem {
             block_dim: block,
             action_dim: a,
             seed,
             warm,
         };
-        let mut candidates = 0;
-        let result = self.optimiser.solve(&problem, &mut |cands, n| {
-            candidates += n;
-            match plan_costs(model, &z0, goal, cands, n, horizon, self.beta, &self.hops, &mut timer) {
-                Ok(c) => c,
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    vec![f32::INFINITY; n]
-                }
-            }
-        });
-        if let Some(e) = failure {
+        let mut cost = ModelCost {
+            model,
+            z0: &z0,
+            goal,
+            planner: self,
+            timer: DynamicsTimer::default(),
+            candidates: 0,
+            failure: None,
+        };
+        let result = self.optimiser.solve(&problem, &mut cost);
+        if let Some(e) = cost.failure {
             return Err(e);
         }
+        let (timer, candidates) = (cost.timer, cost.candidates);
         let actions = result
             .plan
             .chunks_exact(a)
@@ -231,6 +242,59 @@ impl Planner {
         let keep = z.len().saturating_sub(executed * block);
         warm[..keep].copy_from_slice(&z[z.len() - keep..]);
         warm
+    }
+}
+
+/// The planner's cost as an optimiser sees it: [`plan_costs`] of the model from the current
+/// latent, timed and counted; the first error is kept and every later cost is +inf.
+struct ModelCost<'a> {
+    model: &'a mut dyn PlanningModel,
+    z0: &'a [f32],
+    goal: &'a [f32],
+    planner: &'a Planner,
+    timer: DynamicsTimer,
+    candidates: usize,
+    failure: Option<PlanError>,
+}
+
+impl Cost for ModelCost<'_> {
+    fn cost(&mut self, cands: &[f32], n: usize) -> Vec<f32> {
+        self.candidates += n;
+        let p = self.planner;
+        let costs = plan_costs(
+            self.model,
+            self.z0,
+            self.goal,
+            cands,
+            n,
+            p.horizon(),
+            p.beta,
+            &p.hops,
+            &mut self.timer,
+        );
+        costs.unwrap_or_else(|e| {
+            self.failure.get_or_insert(e);
+            vec![f32::INFINITY; n]
+        })
+    }
+
+    /// The terminal cost's gradients (the planner refuses self-consistency with a gradient
+    /// optimiser, so the terminal cost is the whole cost).
+    fn cost_grad(&mut self, cands: &[f32], n: usize) -> Option<(Vec<f32>, Vec<f32>)> {
+        self.candidates += n;
+        let t0 = Instant::now();
+        let r = self
+            .model
+            .terminal_cost_gradient(self.z0, self.goal, cands, n, self.planner.horizon());
+        self.timer.total += t0.elapsed();
+        self.timer.calls += 1;
+        match r {
+            Ok(v) => Some(v),
+            Err(e) => {
+                self.failure.get_or_insert(e.into());
+                None
+            }
+        }
     }
 }
 

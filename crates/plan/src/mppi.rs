@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::cem::lowest;
-use crate::optimiser::{Optimiser, Problem, Solution};
+use crate::optimiser::{Cost, Optimiser, Problem, Solution};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MppiConfig {
@@ -100,7 +100,7 @@ impl Optimiser for MppiConfig {
         serde_json::to_value(self).expect("plain numbers")
     }
 
-    fn solve(&self, p: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution {
+    fn solve(&self, p: &Problem<'_>, cost: &mut dyn Cost) -> Solution {
         let dim = self.horizon * p.block_dim;
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
         let mut plan = p.start(dim);
@@ -115,7 +115,7 @@ impl Optimiser for MppiConfig {
                     *v = m + self.noise_std * e;
                 }
             }
-            let costs = cost(&cands, n);
+            let costs = cost.cost(&cands, n);
             assert_eq!(costs.len(), n, "cost function returned the wrong number of costs");
             let idx = lowest(&costs, k);
             best_cost.push(costs[idx[0]]);
@@ -135,16 +135,7 @@ impl Optimiser for MppiConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{quadratic, two_wells};
-
-    fn problem(seed: u64) -> Problem<'static> {
-        Problem {
-            block_dim: 2,
-            action_dim: 2,
-            seed,
-            warm: None,
-        }
-    }
+    use crate::testing::{problem, quadratic, two_wells};
 
     #[test]
     fn weights_are_a_softmax_of_the_lowest_costs() {
@@ -165,7 +156,7 @@ mod tests {
             noise_std: 0.3,
             ..Default::default()
         };
-        let r = cfg.solve(&problem(1), &mut quadratic(&target));
+        let r = cfg.solve(&problem(2, 2, 1), &mut quadratic(&target));
         let err = r
             .plan
             .iter()
@@ -182,7 +173,7 @@ mod tests {
             ..Default::default()
         };
         for seed in 0..10 {
-            let r = cfg.solve(&problem(seed), &mut two_wells(2));
+            let r = cfg.solve(&problem(2, 2, seed), &mut two_wells(2));
             assert!(
                 r.plan.iter().all(|v| (v - 1.5).abs() < 0.1),
                 "seed {seed}: {:?}",
@@ -198,17 +189,17 @@ mod tests {
             iterations: 2,
             ..Default::default()
         };
-        let a = cfg.solve(&problem(7), &mut quadratic(&target)).plan;
-        assert_eq!(a, cfg.solve(&problem(7), &mut quadratic(&target)).plan);
-        assert_ne!(a, cfg.solve(&problem(8), &mut quadratic(&target)).plan);
+        let a = cfg.solve(&problem(2, 2, 7), &mut quadratic(&target)).plan;
+        assert_eq!(a, cfg.solve(&problem(2, 2, 7), &mut quadratic(&target)).plan);
+        assert_ne!(a, cfg.solve(&problem(2, 2, 8), &mut quadratic(&target)).plan);
         let warm = vec![0.25f32; 10];
         let mut first = None;
         cfg.solve(
             &Problem {
                 warm: Some(&warm),
-                ..problem(7)
+                ..problem(2, 2, 7)
             },
-            &mut |c, n| {
+            &mut |c: &[f32], n: usize| {
                 first.get_or_insert_with(|| c[..10].to_vec());
                 quadratic(&target)(c, n)
             },

@@ -38,6 +38,25 @@ impl Problem<'_> {
     }
 }
 
+/// The batched cost an optimiser minimises: candidates `[n, horizon, block_dim]` flattened in,
+/// one cost per candidate out (the world model wants batches); and, where the model has a
+/// backward pass, the costs with their gradients with respect to the candidates.
+pub trait Cost {
+    fn cost(&mut self, candidates: &[f32], n: usize) -> Vec<f32>;
+    /// Costs and gradients (`[n, horizon, block_dim]`); `None` without a backward pass.
+    fn cost_grad(&mut self, candidates: &[f32], n: usize) -> Option<(Vec<f32>, Vec<f32>)> {
+        let _ = (candidates, n);
+        None
+    }
+}
+
+/// Any batched cost function is a [`Cost`] without gradients.
+impl<F: FnMut(&[f32], usize) -> Vec<f32>> Cost for F {
+    fn cost(&mut self, candidates: &[f32], n: usize) -> Vec<f32> {
+        self(candidates, n)
+    }
+}
+
 /// Minimises a cost over `[horizon, block_dim]` action plans.
 pub trait Optimiser: Debug + Send + Sync {
     /// The name reports and flags use (`cem`).
@@ -48,6 +67,11 @@ pub trait Optimiser: Debug + Send + Sync {
     fn batch(&self) -> usize {
         1
     }
+    /// Whether it descends gradients ([`Cost::cost_grad`]): the planner then asks the model
+    /// for a backward pass before it solves.
+    fn needs_gradients(&self) -> bool {
+        false
+    }
     /// Whether the settings can run (the planner asks before every solve), as the one-line
     /// reason they cannot.
     fn check(&self) -> Result<(), String> {
@@ -55,7 +79,6 @@ pub trait Optimiser: Debug + Send + Sync {
     }
     /// The settings as reports record them (every field, by name).
     fn settings(&self) -> serde_json::Value;
-    /// Searches one plan. `cost` receives a batch of candidates `[n, horizon, block_dim]`
-    /// flattened, with `n`, and returns one cost per candidate (the world model wants batches).
-    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn FnMut(&[f32], usize) -> Vec<f32>) -> Solution;
+    /// Searches one plan against `cost`.
+    fn solve(&self, problem: &Problem<'_>, cost: &mut dyn Cost) -> Solution;
 }

@@ -4,7 +4,7 @@ use fastlewm_data::Dataset;
 use fastlewm_plan::{EvalConfig, EvalReport, evaluate, markdown_table};
 
 use super::planner_args::PlannerArgs;
-use crate::engine::{EngineChoice, LoadedRun, load_run_for};
+use crate::engine::{EngineChoice, LoadedRun, load_run_for_planner};
 use crate::progress::bar;
 
 #[derive(clap::Args, Clone)]
@@ -73,7 +73,7 @@ impl Args {
 /// Evaluates a run with the protocol; shared by `eval`, `demo` and `suite`.
 pub fn evaluate_run(a: &Args) -> anyhow::Result<EvalReport> {
     let ds = Dataset::open(&a.data)?;
-    let mut loaded = load_run_for(&a.run, a.engine, &ds)?;
+    let mut loaded = load_run_for_planner(&a.run, a.engine, &ds, a.planner.planner == "grad")?;
     evaluate_loaded(&mut loaded, &ds, a, a.seed)
 }
 
@@ -125,7 +125,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let ds = Dataset::open(&a.data)?;
-    let mut loaded = load_run_for(&a.run, a.engine, &ds)?;
+    let mut loaded = load_run_for_planner(&a.run, a.engine, &ds, a.planner.planner == "grad")?;
     let mut reports = Vec::new();
     for &seed in &a.seeds {
         reports.push(evaluate_loaded(&mut loaded, &ds, &a, seed)?);

@@ -5,13 +5,14 @@
 use std::sync::Arc;
 
 use fastlewm_data::ActionStats;
-use fastlewm_plan::{CemConfig, IcemConfig, MppiConfig, Optimiser, Planner};
+use fastlewm_plan::{CemConfig, GradConfig, IcemConfig, MppiConfig, Optimiser, Planner};
 
 #[derive(clap::Args, Clone, Debug, PartialEq)]
 pub struct PlannerArgs {
     /// The optimiser: `cem` (LeWM's, the default), `icem` (Pinneri et al. 2020: coloured
-    /// noise, kept elites, population decay) or `mppi` (softmax-weighted averaging).
-    #[arg(long, default_value = "cem", value_parser = ["cem", "icem", "mppi"])]
+    /// noise, kept elites, population decay), `mppi` (softmax-weighted averaging) or `grad`
+    /// (Adam through the model's gradients; `--cem-iterations` > 0 makes it a CEM hybrid).
+    #[arg(long, default_value = "cem", value_parser = ["cem", "icem", "mppi", "grad"])]
     pub planner: String,
     /// Candidates per iteration (iCEM: in the first iteration).
     #[arg(long, default_value_t = 300)]
@@ -44,6 +45,21 @@ pub struct PlannerArgs {
     /// MPPI: noise std in z-scored action units (default 1).
     #[arg(long)]
     pub noise_std: Option<f32>,
+    /// grad: plans descended side by side (default 16).
+    #[arg(long)]
+    pub starts: Option<usize>,
+    /// grad: Adam steps (default 30).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// grad: Adam's step size in z-scored action units (default 0.1).
+    #[arg(long)]
+    pub lr: Option<f32>,
+    /// grad: each value is kept within +-clip z-scored units (default 3).
+    #[arg(long)]
+    pub clip: Option<f32>,
+    /// grad: CEM iterations before the descent, with --samples and --elites (default 0).
+    #[arg(long)]
+    pub cem_iterations: Option<usize>,
 }
 
 impl PlannerArgs {
@@ -61,6 +77,11 @@ impl PlannerArgs {
             momentum: None,
             temperature: None,
             noise_std: None,
+            starts: None,
+            steps: None,
+            lr: None,
+            clip: None,
+            cem_iterations: None,
         }
     }
 
@@ -76,12 +97,24 @@ impl PlannerArgs {
             ("--temperature", self.temperature.is_some()),
             ("--noise-std", self.noise_std.is_some()),
         ];
+        let grad = [
+            ("--starts", self.starts.is_some()),
+            ("--steps", self.steps.is_some()),
+            ("--lr", self.lr.is_some()),
+            ("--clip", self.clip.is_some()),
+            ("--cem-iterations", self.cem_iterations.is_some()),
+        ];
         let mut foreign = Vec::new();
         if self.planner != "icem" {
             foreign.extend(icem.iter().filter(|f| f.1).map(|f| f.0));
         }
         if self.planner != "mppi" {
             foreign.extend(mppi.iter().filter(|f| f.1).map(|f| f.0));
+        }
+        if self.planner != "grad" {
+            foreign.extend(grad.iter().filter(|f| f.1).map(|f| f.0));
+        } else if self.iterations.is_some() {
+            foreign.push("--iterations");
         }
         foreign
     }
@@ -91,7 +124,7 @@ impl PlannerArgs {
         let foreign = self.foreign_flags();
         if !foreign.is_empty() {
             anyhow::bail!(
-                "{} {} not a setting of --planner {} (iCEM: --noise-exponent --keep-elites --decay --momentum; MPPI: --temperature --noise-std)",
+                "{} {} not a setting of --planner {} (iCEM: --noise-exponent --keep-elites --decay --momentum; MPPI: --temperature --noise-std; grad: --starts --steps --lr --clip --cem-iterations)",
                 foreign.join(" "),
                 if foreign.len() == 1 { "is" } else { "are" },
                 self.planner
@@ -131,7 +164,20 @@ impl PlannerArgs {
                     ..d
                 })
             }
-            other => anyhow::bail!("unknown planner `{other}` (known: cem, icem, mppi)"),
+            "grad" => {
+                let d = GradConfig::default();
+                Arc::new(GradConfig {
+                    starts: self.starts.unwrap_or(d.starts),
+                    steps: self.steps.unwrap_or(d.steps),
+                    lr: self.lr.unwrap_or(d.lr),
+                    clip: self.clip.unwrap_or(d.clip),
+                    cem_iterations: self.cem_iterations.unwrap_or(d.cem_iterations),
+                    cem_samples: self.samples,
+                    cem_elites: self.elites,
+                    ..d
+                })
+            }
+            other => anyhow::bail!("unknown planner `{other}` (known: cem, icem, mppi, grad)"),
         };
         o.check().map_err(|m| anyhow::anyhow!(m))?;
         Ok(o)
@@ -198,5 +244,30 @@ mod tests {
             .to_string();
         assert!(e.contains("temperature is -1"), "{e}");
         assert!(Cli::try_parse_from(["x", "--planner", "grad2"]).is_err());
+        let e = parse(&["--planner", "grad", "--iterations", "3"])
+            .optimiser()
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("--iterations is not a setting of --planner grad"), "{e}");
+        let o = parse(&[
+            "--planner",
+            "grad",
+            "--cem-iterations",
+            "3",
+            "--samples",
+            "64",
+            "--lr",
+            "0.05",
+        ])
+        .optimiser()
+        .unwrap();
+        assert!(o.needs_gradients());
+        assert_eq!(
+            (
+                o.settings()["cem_iterations"].as_u64(),
+                o.settings()["cem_samples"].as_u64()
+            ),
+            (Some(3), Some(64))
+        );
     }
 }
