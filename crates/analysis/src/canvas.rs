@@ -6,6 +6,16 @@ use std::path::Path;
 
 use font8x8::UnicodeFonts;
 
+/// Series colours of the charts, in order (matplotlib's first six).
+pub const COLOURS: [[u8; 3]; 6] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [148, 103, 189],
+    [255, 127, 14],
+    [23, 190, 207],
+];
+
 /// RGB pixels, row-major `[h, w, 3]`, white to start with.
 pub struct Canvas {
     pub w: usize,

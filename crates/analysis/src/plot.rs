@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::canvas::{Canvas, write_png};
+use crate::canvas::{COLOURS, Canvas, write_png};
 use crate::openloop::Curve;
 
 const W: usize = 720;
@@ -13,14 +13,6 @@ const LEFT: f64 = 70.0;
 const RIGHT: f64 = 190.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 50.0;
-const COLOURS: [[u8; 3]; 6] = [
-    [31, 119, 180],
-    [214, 39, 40],
-    [44, 160, 44],
-    [148, 103, 189],
-    [255, 127, 14],
-    [23, 190, 207],
-];
 
 /// Data-to-pixel mapping of the plot area.
 struct Frame {

@@ -74,6 +74,24 @@ fn quick_suite_runs_end_to_end_and_resumes() {
         serde_json::from_str(&std::fs::read_to_string(out.join("tables.json")).unwrap()).unwrap();
     assert_eq!(tables["main"][0]["per_env"][0][1]["seeds"], 2);
 
+    // The planner comparison adds its stages for Two-Room (PushT is not in this run): three
+    // planners' budgets for both models, reported with intervals and charted.
+    let (code, stdout, stderr) = suite(&out, &["--seeds", "42,43", "--planners"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("44 stages (6 to run, 38 finished)"), "{stdout}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## Planners"), "{report}");
+    for row in [
+        "| two-room | lewm | cem-20x2 |",
+        "| two-room | fast-lewm | icem-10x2 |",
+        "| two-room | fast-lewm | grad-2x2 |",
+    ] {
+        assert!(report.contains(row), "{row} missing from\n{report}");
+    }
+    for model in ["lewm", "fast-lewm"] {
+        assert!(out.join(format!("planners/two-room-{model}.png")).is_file());
+    }
+
     // Bad arguments fail in one line.
     let (code, _, stderr) = suite(&out, &["--variants", "some"]);
     assert_ne!(code, 0);

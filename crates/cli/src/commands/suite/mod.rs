@@ -4,6 +4,7 @@
 //! numbers beside ours.
 
 mod paper;
+mod planners;
 mod report;
 mod stage;
 
@@ -55,6 +56,10 @@ pub struct Args {
     /// A much smaller run (a minute), for tests: few episodes, steps and CEM samples.
     #[arg(long)]
     pub quick: bool,
+    /// Also compare the planners (CEM, iCEM, MPPI, gradient) at a few budgets on Two-Room and
+    /// PushT, both main models (docs/planners.md).
+    #[arg(long)]
+    pub planners: bool,
 }
 
 /// Sizes of one suite run. The full recipe keeps LeWM's protocol (50 episodes, CEM 300 x 30)
@@ -332,6 +337,9 @@ fn plan<'a>(a: &'a Args, r: &'a Recipe, l: &Layout) -> anyhow::Result<Vec<(Stage
             curves.push("lewm-long-action");
         }
         stages.push(openloop_stage(a, l, env, curves));
+    }
+    if a.planners {
+        stages.extend(planners::stages(a, r, l));
     }
     Ok(stages)
 }

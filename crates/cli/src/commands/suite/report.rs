@@ -392,6 +392,8 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         );
     }
 
+    md += &super::planners::section(a, r, l)?;
+
     md += "\n## Time per stage\n\n| stage | time | this invocation |\n|---|---|---|\n";
     let mut total = 0.0;
     for (name, secs, ran) in timings {
