@@ -1,4 +1,4 @@
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::meta::StateColumnMeta;
 use crate::npy::{DType, NpyWriter};
@@ -23,7 +23,6 @@ pub struct Episode {
 pub struct DatasetWriter {
     /// Taken by `finish`; dropping it unfinished removes the staging.
     staging: Option<fastlewm_files::Staging>,
-    tmp: PathBuf,
     meta: Meta,
     pixels: NpyWriter,
     action: NpyWriter,
@@ -87,7 +86,6 @@ impl DatasetWriter {
         };
         Ok(DatasetWriter {
             staging: Some(staging),
-            tmp,
             meta,
             pixels,
             action,
@@ -135,7 +133,8 @@ impl DatasetWriter {
 
     /// Finishes every column, writes `meta.json` and moves the dataset to its final name.
     pub fn finish(mut self) -> Result<Meta, DataError> {
-        let tmp = self.tmp.clone();
+        let staging = self.staging.take().expect("finish runs once");
+        let tmp = staging.path().to_path_buf();
         for w in [&mut self.pixels, &mut self.action, &mut self.ep_idx, &mut self.step_idx] {
             w.finish()?;
         }
@@ -149,7 +148,6 @@ impl DatasetWriter {
         len.write_i32(&self.ep_len)?;
         len.finish()?;
         self.meta.write(&tmp)?;
-        let staging = self.staging.take().expect("finish runs once");
         let out = staging.target().to_path_buf();
         staging.commit().map_err(|e| DataError::io(&out, e))?;
         Ok(self.meta.clone())

@@ -7,7 +7,7 @@
 //! Every key is checked before anything is written: one error lists each missing, unexpected
 //! and mis-shaped key.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use fastlewm_data::ActionStats;
 use fastlewm_data::replace::{Output, check_replaceable};
@@ -202,7 +202,6 @@ pub struct RunContext {
 /// fastlewm-files).
 struct Staging {
     inner: fastlewm_files::Staging,
-    tmp: PathBuf,
 }
 
 impl Staging {
@@ -210,8 +209,12 @@ impl Staging {
     fn new(out: &Path, force: bool, kind: Output) -> Result<Self, InteropError> {
         check_replaceable(out, kind, force)?;
         let inner = fastlewm_files::Staging::dir(out).map_err(|e| InteropError::file(out, e))?;
-        let tmp = inner.path().to_path_buf();
-        Ok(Staging { inner, tmp })
+        Ok(Staging { inner })
+    }
+
+    /// Where to write.
+    fn path(&self) -> &Path {
+        self.inner.path()
     }
 
     fn commit(self) -> Result<(), InteropError> {
@@ -256,7 +259,7 @@ pub fn import_lewm(
     }
     let ours = lewm_to_ours(&map, &model, weights)?;
     let staging = Staging::new(out, force, Output::Run)?;
-    let run = RunDir::new(&staging.tmp);
+    let run = RunDir::new(staging.path());
     write_safetensors(&run.weights(), &ours)?;
     WorldModel::load(&model, &run.weights(), &cpu_device())?;
     // Not trained here: zero steps, the paper's other settings for the record.
@@ -300,13 +303,13 @@ pub fn export_lewm(run_dir: &Path, out: &Path, force: bool) -> Result<RunConfig,
     let ours = read_safetensors(&run.weights())?;
     let lewm = ours_to_lewm(&ours, &rc.model, &run.weights())?;
     let staging = Staging::new(out, force, Output::Export(&EXPORT_FILES))?;
-    write_pt(&staging.tmp.join(EXPORT_FILES[0]), &lewm)?;
-    write_safetensors(&staging.tmp.join(EXPORT_FILES[1]), &lewm)?;
+    write_pt(&staging.path().join(EXPORT_FILES[0]), &lewm)?;
+    write_safetensors(&staging.path().join(EXPORT_FILES[1]), &lewm)?;
     let json = |v: &serde_json::Value| serde_json::to_string_pretty(v).expect("json serialises") + "\n";
-    let cfg_path = staging.tmp.join(EXPORT_FILES[2]);
+    let cfg_path = staging.path().join(EXPORT_FILES[2]);
     std::fs::write(&cfg_path, json(&config)).map_err(|e| InteropError::file(&cfg_path, e))?;
     let stats = serde_json::json!({"env": rc.env, "action": rc.action_stats});
-    let stats_path = staging.tmp.join(EXPORT_FILES[3]);
+    let stats_path = staging.path().join(EXPORT_FILES[3]);
     std::fs::write(&stats_path, json(&stats)).map_err(|e| InteropError::file(&stats_path, e))?;
     staging.commit()?;
     Ok(rc)
