@@ -7,7 +7,9 @@
 //! blocks of rows (`read::block`) over a pair of pipes; it writes nothing to disk and prints
 //! nothing. It is forked while holding hdf5-metno's library lock (so no other thread of the
 //! parent is inside libhdf5 at that moment), closes every inherited descriptor but its two
-//! pipes, ignores SIGINT (the parent decides what an interrupt does) and dies with its parent.
+//! pipes, ignores SIGINT (the parent decides what an interrupt does) and dies with its parent
+//! (`PR_SET_PDEATHSIG`, which Linux ties to the thread that forked: a source outliving the
+//! thread that opened it finds its reader killed, and says so).
 //!
 //! Wire format, little-endian: a reply is a tag byte (`K` ok, `E` error + message) and fields;
 //! a vector is its length (u64) and its elements; a request is two u64 (rows a..b).
