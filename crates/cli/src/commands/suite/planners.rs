@@ -195,13 +195,19 @@ pub fn section(a: &Args, r: &Recipe, l: &Layout) -> anyhow::Result<String> {
                 continue;
             }
             let mut series: Vec<Series> = Vec::new();
-            for (label, rep) in &found {
+            for (i, (label, rep)) in found.iter().enumerate() {
                 let (lo, hi) = wilson(rep.successes, rep.episodes);
                 rows += 1;
+                // Reports written before the count was recorded: the main CEM's is its budget.
+                let candidates = match rep.timing.candidates_per_plan {
+                    c if c > 0.0 => c,
+                    _ if i == 0 && label.starts_with("cem-") => (r.samples * r.iterations) as f64,
+                    c => c,
+                };
                 let _ = writeln!(
                     md,
                     "| {env} | {model} | {label} | {:.0} | {:.3} | {:.0} [{:.0}, {:.0}] | {:.0} |",
-                    rep.timing.candidates_per_plan,
+                    candidates,
                     rep.timing.cem_per_plan_s,
                     100.0 * rep.success_rate,
                     100.0 * lo,
