@@ -25,6 +25,9 @@ pub struct Target {
     seeds: fn(&Path) -> Vec<Vec<u8>>,
     /// Reads `path` (the mutated file, inside `dir`); errors are fine, panics are findings.
     read: fn(dir: &Path, path: &Path),
+    /// A directory whose files the workspace starts with (the rest of a dataset around a
+    /// mutated `meta.json`), or None.
+    context: Option<fn(&Path) -> PathBuf>,
 }
 
 fn root() -> PathBuf {
@@ -109,6 +112,7 @@ pub const TARGETS: &[Target] = &[
         file: "data.h5",
         seeds: |_| vec![fixture("swm_small.h5")],
         read: read_h5,
+        context: None,
     },
     Target {
         name: "npy",
@@ -121,12 +125,14 @@ pub const TARGETS: &[Target] = &[
                 .collect()
         },
         read: read_npy,
+        context: None,
     },
     Target {
         name: "meta",
         file: "meta.json",
         seeds: |scratch| vec![std::fs::read(tiny_dataset(scratch).join("meta.json")).unwrap()],
         read: read_meta,
+        context: Some(tiny_dataset),
     },
     Target {
         name: "run-config",
@@ -138,6 +144,7 @@ pub const TARGETS: &[Target] = &[
             ]
         },
         read: read_run_config,
+        context: None,
     },
     Target {
         name: "torch",
@@ -149,12 +156,14 @@ pub const TARGETS: &[Target] = &[
             ]
         },
         read: read_torch,
+        context: None,
     },
     Target {
         name: "safetensors",
         file: "model.safetensors",
         seeds: |_| vec![fixture("torch_reference/lewm/model.safetensors")],
         read: read_safetensors,
+        context: None,
     },
 ];
 
@@ -263,13 +272,13 @@ pub fn mutate(input: &[u8], rng: &mut Rng) -> Vec<u8> {
 /// the seed dataset, so the mutated file sits among valid columns.
 fn workspace(t: &Target, scratch: &Path) -> PathBuf {
     let dir = scratch.join(format!("work-{}", t.name));
-    if t.name == "meta" && !dir.join("pixels.npy").exists() {
-        std::fs::create_dir_all(&dir).unwrap();
-        for e in std::fs::read_dir(tiny_dataset(scratch)).unwrap().flatten() {
+    let fresh = !dir.exists();
+    std::fs::create_dir_all(&dir).unwrap();
+    if let (true, Some(context)) = (fresh, t.context) {
+        for e in std::fs::read_dir(context(scratch)).unwrap().flatten() {
             std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
         }
     }
-    std::fs::create_dir_all(&dir).unwrap();
     dir
 }
 
