@@ -76,5 +76,13 @@ pub fn load_run_for_planner(
         run_dir.display(),
         loaded.run.env
     );
+    anyhow::ensure!(
+        loaded.model.image_size() == ds.image_size(),
+        "{}: frames are {} px but the run {} encodes {} px",
+        ds.dir.display(),
+        ds.image_size(),
+        run_dir.display(),
+        loaded.model.image_size()
+    );
     Ok(loaded)
 }

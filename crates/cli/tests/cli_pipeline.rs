@@ -205,6 +205,22 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     ]);
     assert_ne!(code, 0);
     assert!(stderr.contains("--horizons"), "{stderr}");
+    // A run on data of another frame size: one line naming both sizes (probe, openloop, eval).
+    let ds32 = tmp.path().join("ds32");
+    let ds32_s = ds32.to_str().unwrap();
+    assert_eq!(
+        fastlewm(&["collect", "--episodes", "3", "--image-size", "32", "--out", ds32_s]).0,
+        0
+    );
+    for cmd in ["probe", "openloop", "eval"] {
+        let (code, _, stderr) = fastlewm(&[cmd, "--run", run.to_str().unwrap(), "--data", ds32_s]);
+        assert_eq!(code, 1, "{cmd}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{cmd}: {stderr}");
+        assert!(
+            stderr.contains("frames are 32 px but the run") && stderr.contains("encodes 64 px"),
+            "{cmd}: {stderr}"
+        );
+    }
     // Several seeds: one report each, success averaged with its spread.
     let seeds_json = tmp.path().join("seeds.json");
     let (code, stdout, stderr) = quick_eval(
