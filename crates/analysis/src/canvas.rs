@@ -75,6 +75,13 @@ impl Canvas {
     }
 
     /// Text centred on x.
+    /// A legend entry: a short thick line in `c` from `x + 14` to `x + 28` at height `y`, and
+    /// `label` after it.
+    pub fn legend_entry(&mut self, label: &str, x: f64, y: f64, c: [u8; 3]) {
+        self.line((x + 14.0, y), (x + 28.0, y), c, 3, None);
+        self.text(label, x + 34.0, y - 4.0, [0, 0, 0]);
+    }
+
     pub fn text_mid(&mut self, s: &str, x: f64, y: f64, c: [u8; 3]) {
         self.text(s, x - 4.0 * s.chars().count() as f64, y, c);
     }

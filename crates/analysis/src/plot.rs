@@ -187,14 +187,7 @@ pub fn raster(curves: &[Curve], title: &str) -> (usize, usize, Vec<u8>) {
             cv.line((x0, f.py(ya)), (x1, f.py(yb)), col, 1, Some((6.0, 4.0)));
         }
         let ly = TOP + 16.0 + 36.0 * i as f64;
-        cv.line(
-            (W as f64 - RIGHT + 14.0, ly),
-            (W as f64 - RIGHT + 28.0, ly),
-            col,
-            3,
-            None,
-        );
-        cv.text(&c.label, W as f64 - RIGHT + 34.0, ly - 4.0, black);
+        cv.legend_entry(&c.label, W as f64 - RIGHT, ly, col);
         if let Some(fit) = c.fit {
             cv.text(
                 &format!("slope {:.2e}", fit.slope),

@@ -79,14 +79,7 @@ pub fn raster(series: &[Series], title: &str) -> (usize, usize, Vec<u8>) {
             cv.line((x - 4.0, *y), (x + 4.0, *y), col, 3, None);
         }
         let ly = TOP + 16.0 + 20.0 * i as f64;
-        cv.line(
-            (W as f64 - RIGHT + 14.0, ly),
-            (W as f64 - RIGHT + 28.0, ly),
-            col,
-            3,
-            None,
-        );
-        cv.text(&s.label, W as f64 - RIGHT + 34.0, ly - 4.0, black);
+        cv.legend_entry(&s.label, W as f64 - RIGHT, ly, col);
     }
     (W, H, cv.px)
 }
