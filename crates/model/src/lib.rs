@@ -9,6 +9,7 @@
 
 pub mod action;
 pub mod config;
+pub mod device;
 pub mod encoder;
 pub mod error;
 pub mod fast_lewm;
@@ -24,6 +25,7 @@ pub mod world_model;
 mod world_model_tests;
 
 pub use config::{ADALN_EPS, ModelConfig, ModelKind, NORM_EPS, PRESETS, Variant};
+pub use device::{Adapter, ComputeDevice, DeviceChoice};
 pub use encoder::frames_tensor;
 pub use error::ModelError;
 pub use params::ParameterCounts;

@@ -11,11 +11,14 @@ pub const KNOTS: usize = 17;
 pub const T_MAX: f64 = 3.0;
 
 /// Fresh random directions A ~ N(0, 1) of shape [dim, count], each column scaled to unit L2
-/// norm. Drawn from the device's RNG (seed it with `Device::seed` for reproducible runs).
+/// norm, on `device`. Always drawn from the CPU's generator (seed `Device::flex()`), so a run
+/// on a GPU draws the same directions as on the CPU for the same seed; moving [D, K] floats
+/// per step costs nothing beside the step.
 pub fn random_projections(dim: usize, count: usize, device: &Device) -> Tensor<2> {
-    let a = Tensor::<2>::random([dim, count], Distribution::Normal(0.0, 1.0), device);
+    let cpu = Device::flex();
+    let a = Tensor::<2>::random([dim, count], Distribution::Normal(0.0, 1.0), &cpu);
     let norms = a.clone().powi_scalar(2).sum_dim(0).sqrt();
-    a / norms
+    Tensor::from_data((a / norms).into_data(), device)
 }
 
 /// Knots t_k and trapezoid weights w_k = [dt, 2dt, ..., 2dt, dt] * exp(-t_k^2 / 2), as f64.

@@ -171,8 +171,8 @@ impl WorldModel {
         }
     }
 
-    /// Training objective for a batch of clips, with fresh SIGReg projections from the
-    /// device's RNG. `frames` [B, T, H, W, 3] uint8 at stride `block_steps`, `action_blocks`
+    /// Training objective for a batch of clips, with fresh SIGReg projections from the CPU's
+    /// generator (the same on every device; [`random_projections`]). `frames` [B, T, H, W, 3] uint8 at stride `block_steps`, `action_blocks`
     /// [B, T, block_dim] z-scored (the last block is unused).
     pub fn loss(&self, frames: Tensor<5, Int>, action_blocks: Tensor<3>) -> Result<LossOutput, ModelError> {
         let projections = random_projections(self.config.latent_dim, self.config.sigreg_projections, &frames.device());
@@ -299,6 +299,30 @@ impl WorldModel {
             }
         }
         ParameterCounts::from_parts(parts)
+    }
+
+    /// The same model, value for value, on `device` (an autodiff device keeps the parameters
+    /// trainable). The trainer initialises every model on the CPU's seeded generator and moves
+    /// it here, so a seed gives the same starting weights on every device.
+    pub fn on_device(&self, device: &Device) -> Result<Self, ModelError> {
+        let err = |message: String| ModelError::Checkpoint {
+            path: format!("(the model moved to {device:?})").into(),
+            message,
+        };
+        let mut out = SafetensorsStore::from_bytes(None);
+        self.save_into(&mut out).map_err(|e| err(e.to_string()))?;
+        let bytes = out.get_bytes().map_err(|e| err(e.to_string()))?;
+        let mut model = Self::new(&self.config, device)?;
+        let result = model
+            .load_from(&mut SafetensorsStore::from_bytes(Some(bytes)))
+            .map_err(|e| err(e.to_string()))?;
+        if !result.is_success() || !result.missing.is_empty() || !result.unused.is_empty() {
+            return Err(err(format!(
+                "{} tensors did not move",
+                result.errors.len() + result.missing.len()
+            )));
+        }
+        Ok(model)
     }
 
     /// Write all parameters and BatchNorm running statistics to a safetensors file (staged by
