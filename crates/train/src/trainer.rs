@@ -71,9 +71,14 @@ pub struct TrainRequest {
     /// Stop after this many steps of this invocation (the schedule still spans
     /// `train.total_steps`); used to test interrupted runs.
     pub stop_after: Option<u64>,
+    /// Where the steps run (plain device; the trainer adds autodiff): [`cpu_device`] or a wgpu
+    /// device from `fastlewm_model::device::open`. Not part of the run's config: a run may be
+    /// resumed on another device.
+    pub device: Device,
 }
 
-/// The CPU device the trainer uses.
+/// The CPU device (burn's flex backend): the default training device, and the one whose
+/// generator draws every initial weight and SIGReg projection on any device.
 pub fn cpu_device() -> Device {
     Device::flex()
 }
@@ -331,6 +336,7 @@ pub fn validate(
         ..Default::default()
     };
     for i in 0..n {
+        cpu_device().seed(step_seed(cfg.seed ^ 0x7a1, i as u64));
         device.seed(step_seed(cfg.seed ^ 0x7a1, i as u64));
         let (frames, actions) = batch_tensors(sampler.batch(ds, stats, i as u64), device);
         let l = eval.loss(frames, actions)?;
@@ -426,10 +432,13 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
     let per_epoch = sampler.batches_per_epoch() as u64;
     let val_every = if t.val_every > 0 { t.val_every } else { per_epoch };
 
-    let base = cpu_device();
+    // Initial weights and SIGReg projections come from the CPU's generator on every device,
+    // so one seed starts the same run anywhere; dropout masks come from the device's own.
+    let cpu = cpu_device();
+    let base = req.device.clone();
     let device = base.clone().autodiff();
-    base.seed(t.seed);
-    let mut model = WorldModel::new(m, &device)?;
+    cpu.seed(t.seed);
+    let mut model = WorldModel::new(m, &cpu)?.on_device(&device)?;
     let mut optim = optimizer(t);
     if start > 0 {
         model = model
@@ -448,6 +457,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
     let mut window = (Instant::now(), 0usize);
     let mut last_checkpoint = start;
     for step in start..end {
+        cpu.seed(step_seed(t.seed, step));
         base.seed(step_seed(t.seed, step));
         let batch = sampler.batch(ds, stats, step);
         let b = batch.batch;

@@ -45,6 +45,7 @@ fn request(kind: ModelKind, steps: u64, batch: usize, lr: f64) -> TrainRequest {
         train: t,
         resume: false,
         stop_after: None,
+        device: fastlewm_train::cpu_device(),
     }
 }
 
