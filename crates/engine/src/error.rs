@@ -17,6 +17,9 @@ pub enum EngineError {
     /// A requested mode this CPU or OS cannot run.
     #[error("unsupported here: {0}")]
     Unsupported(&'static str),
+    /// The burn model could not be placed on the chosen device.
+    #[error("{0}")]
+    Model(String),
 }
 
 impl From<EngineError> for fastlewm_infer::InferError {

@@ -15,7 +15,7 @@ use crate::gradients::WithGradients;
 pub enum EngineKind {
     /// The fused CPU engine (this crate).
     Fused,
-    /// burn's own forward on the flex backend (the reference).
+    /// burn's own forward (the reference on the CPU; the path on a GPU).
     Burn,
 }
 
@@ -52,21 +52,33 @@ impl std::str::FromStr for Precision {
     }
 }
 
-/// Wraps a burn model (plain device, eval mode) in the chosen engine. bf16 is the fused
+/// Wraps a burn model (loaded on the CPU, eval mode) in the chosen engine; burn's forward runs
+/// on `device` (the model is moved there), the fused engine on the CPU only. bf16 is the fused
 /// engine's alone (and needs AMX); asking it of burn is an error.
 pub fn planning_model(
     model: WorldModel,
     kind: EngineKind,
     precision: Precision,
+    device: &Device,
 ) -> Result<Box<dyn PlanningModel>, EngineError> {
+    let on_cpu = *device == Device::flex();
     Ok(match kind {
+        EngineKind::Fused if !on_cpu => {
+            return Err(EngineError::Unsupported(
+                "--engine fused runs on the CPU only: use --engine burn (the default off the CPU) with --device wgpu",
+            ));
+        }
         EngineKind::Fused => Box::new(Engine::from_model(&model)?.with_precision(precision)?),
         EngineKind::Burn if precision == Precision::Bf16 => {
             return Err(EngineError::Unsupported(
                 "--precision bf16: only the fused engine has a bf16 path (not --engine burn)",
             ));
         }
-        EngineKind::Burn => Box::new(BurnPlanning::new(model, Device::flex())),
+        EngineKind::Burn if on_cpu => Box::new(BurnPlanning::new(model, device.clone())),
+        EngineKind::Burn => {
+            let moved = model.on_device(device).map_err(|e| EngineError::Model(e.to_string()))?;
+            Box::new(BurnPlanning::new(moved, device.clone()))
+        }
     })
 }
 
@@ -76,12 +88,13 @@ pub fn planning_model_with_gradients(
     model: WorldModel,
     kind: EngineKind,
     precision: Precision,
+    device: &Device,
 ) -> Result<Box<dyn PlanningModel>, EngineError> {
     Ok(match kind {
         EngineKind::Fused => {
-            let grad = BurnPlanning::new(model.clone(), Device::flex());
-            Box::new(WithGradients::new(planning_model(model, kind, precision)?, grad))
+            let plain = planning_model(model.clone(), kind, precision, device)?;
+            Box::new(WithGradients::new(plain, BurnPlanning::new(model, Device::flex())))
         }
-        EngineKind::Burn => planning_model(model, kind, precision)?,
+        EngineKind::Burn => planning_model(model, kind, precision, device)?,
     })
 }

@@ -77,6 +77,12 @@ pub struct EvalReport {
     /// Action blocks executed per plan (LeWM: the horizon).
     #[serde(default)]
     pub receding_horizon: usize,
+    /// The inference path (`fastlewm`, `fastlewm-bf16`, `burn`) and the device it ran on, as
+    /// the caller that loaded the model fills them in (empty where it did not).
+    #[serde(default)]
+    pub engine: String,
+    #[serde(default)]
+    pub device: String,
     pub beta: f32,
     /// Blocks per self-consistency hop (read only when beta is not 0).
     #[serde(default)]
@@ -205,6 +211,8 @@ pub fn evaluate(
         planner: planner.optimiser.name().into(),
         planner_settings: planner.optimiser.settings(),
         receding_horizon: planner.executed_blocks(),
+        engine: String::new(),
+        device: String::new(),
         beta: planner.beta,
         consistency_blocks: planner.hops.clone(),
         episodes: n,
