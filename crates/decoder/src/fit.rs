@@ -49,9 +49,11 @@ pub struct FitReport {
     pub seconds: f64,
 }
 
-/// A trained decoder (on the plain device) with its report.
+/// A trained decoder (on the plain device it trained on) with its report.
 pub struct DecoderFit {
     pub decoder: ConvDecoder,
+    /// Where `decoder` lives: `decode` builds its inputs there.
+    pub device: Device,
     pub config: DecoderConfig,
     pub report: FitReport,
 }
@@ -132,13 +134,15 @@ fn foreground_weights(frames: &[u8], mean: &[f64], extra: f32, s: usize) -> Vec<
         .collect()
 }
 
-/// Trains a decoder for `image_size` px frames from `d`-dim latents; `progress(step, loss)`
-/// is called after every step.
+/// Trains a decoder for `image_size` px frames from `d`-dim latents on `device` (the CPU's
+/// `Device::flex()` or a GPU's, docs/gpu.md); `progress(step, loss)` is called after every step.
+/// The initial weights come from `device`'s generator seeded with `cfg.seed`.
 pub fn fit_decoder(
     config: DecoderConfig,
     train: &Pairs,
     val: &Pairs,
     cfg: &FitConfig,
+    device: &Device,
     mut progress: impl FnMut(usize, f32),
 ) -> DecoderFit {
     let t0 = std::time::Instant::now();
@@ -146,7 +150,7 @@ pub fn fit_decoder(
     let pixels = s * s * 3;
     let n = train.len(d);
     assert!(n > 0, "no training pairs");
-    let base = Device::flex();
+    let base = device.clone();
     base.seed(cfg.seed);
     let device = base.clone().autodiff();
     let mean = mean_image(train.frames, pixels);
@@ -193,6 +197,7 @@ pub fn fit_decoder(
     };
     DecoderFit {
         decoder,
+        device: base,
         config,
         report,
     }
@@ -202,14 +207,14 @@ impl DecoderFit {
     /// Decodes latents [n, d] to u8 frames [n, S, S, 3].
     pub fn decode(&self, latents: &[f32]) -> Vec<u8> {
         let (d, s) = (self.config.latent_dim, self.config.image_size);
-        let device = Device::flex();
+        let device = &self.device;
         let n = latents.len() / d;
         let mut out = Vec::with_capacity(n * s * s * 3);
         for start in (0..n).step_by(64) {
             let m = (n - start).min(64);
             let y = self
                 .decoder
-                .forward(latents_tensor(&latents[start * d..(start + m) * d], m, d, &device))
+                .forward(latents_tensor(&latents[start * d..(start + m) * d], m, d, device))
                 .permute([0, 2, 3, 1]);
             let v: Vec<f32> = y.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 data");
             out.extend(v.iter().map(|p| (p.clamp(0.0, 1.0) * 255.0).round() as u8));
@@ -265,6 +270,7 @@ mod tests {
                 frames: &xv,
             },
             &cfg,
+            &Device::flex(),
             |_, _| {},
         );
         let r = fit.report;
