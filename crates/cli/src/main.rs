@@ -7,10 +7,20 @@ mod progress;
 
 use clap::{Parser, Subcommand};
 
+/// `--version`: the version and the backends this binary was built with.
+const VERSION: &str = if cfg!(feature = "wgpu") {
+    concat!(env!("CARGO_PKG_VERSION"), " (backends: cpu, wgpu)")
+} else {
+    concat!(
+        env!("CARGO_PKG_VERSION"),
+        " (backends: cpu; built without the `wgpu` feature)"
+    )
+};
+
 #[derive(Parser)]
 #[command(
     name = "fastlewm",
-    version,
+    version = VERSION,
     about = "Fast LeWorldModel: latent world models for planning from pixels"
 )]
 struct Cli {

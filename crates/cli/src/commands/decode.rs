@@ -91,7 +91,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut reports = Vec::new();
     for (i, run_dir) in a.run.iter().enumerate() {
         let loaded = load_run_for(run_dir, a.engine, &ds)?;
-        let (run, mut model) = (loaded.run, loaded.model);
+        let (run, mut model, device) = (loaded.run, loaded.model, loaded.device);
         let (train_eps, val_eps) = split_episodes(ds.episodes(), run.train.val_fraction, run.train.seed);
         if i == 0 {
             starts = fastlewm_analysis::start_rows(&ds, &val_eps, &cfg);
@@ -152,6 +152,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 seed: a.seed,
                 ..Default::default()
             },
+            &device.device,
             |step, loss| {
                 pb.set_position(step as u64);
                 pb.set_message(format!("pixel MSE {loss:.4}"));

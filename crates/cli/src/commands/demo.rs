@@ -8,7 +8,7 @@ use fastlewm_data::{CollectConfig, Dataset, collect};
 use fastlewm_plan::{EvalReport, markdown_table};
 
 use crate::commands::eval::{self, write_json};
-use crate::commands::train::{model_config, short_run};
+use crate::commands::train::{ShortRun, model_config, short_run};
 use crate::progress::bar;
 
 #[derive(clap::Args)]
@@ -124,7 +124,19 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
         );
         let config = model_config(model, "full", "tiny", ds.action_dim())?;
         let run_dir = work.join(model);
-        let out = short_run(&run_dir, &ds, config, r.batch, r.train_steps, r.lr, a.seed)?;
+        let device = crate::engine::open_device(a.engine.device.device)?;
+        let out = short_run(
+            &run_dir,
+            &ds,
+            config,
+            ShortRun {
+                batch: r.batch,
+                steps: r.train_steps,
+                lr: r.lr,
+                seed: a.seed,
+            },
+            &device,
+        )?;
         println!(
             "      loss {:.4} (prediction {:.4}), validation prediction {}",
             out.last.loss,

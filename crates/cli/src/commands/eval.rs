@@ -100,8 +100,10 @@ fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) ->
         pb.set_position(done as u64);
         pb.set_message(format!("{} successes {successes}/{done}, {plan_s:.2} s/plan", names.0));
     };
-    let report = evaluate(loaded.model.as_mut(), &planner, ds, &cfg, &mut progress, |_, _, _| {})?;
+    let mut report = evaluate(loaded.model.as_mut(), &planner, ds, &cfg, &mut progress, |_, _, _| {})?;
     pb.finish_and_clear();
+    report.engine = loaded.engine.into();
+    report.device = loaded.device.description.clone();
     Ok(report)
 }
 

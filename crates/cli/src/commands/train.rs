@@ -50,9 +50,20 @@ pub struct Args {
     /// the default for lewm).
     #[arg(long)]
     pub clip_lengths: Option<String>,
-    /// Continue the run in --out from its last checkpoint.
+    /// Continue the run in --out from its last checkpoint (on any device).
     #[arg(long)]
     pub resume: bool,
+    #[command(flatten)]
+    pub device: crate::engine::DeviceArg,
+}
+
+/// The size of a short run: clips per batch, steps, learning rate, seed.
+#[derive(Clone, Copy, Debug)]
+pub struct ShortRun {
+    pub batch: usize,
+    pub steps: u64,
+    pub lr: f64,
+    pub seed: u64,
 }
 
 /// The short fresh runs of `demo` and `suite`: the paper's optimizer settings (docs/model.md §2.6) at learning rate `lr`,
@@ -61,10 +72,8 @@ pub fn short_run(
     out: &std::path::Path,
     ds: &Dataset,
     model: ModelConfig,
-    batch: usize,
-    steps: u64,
-    lr: f64,
-    seed: u64,
+    ShortRun { batch, steps, lr, seed }: ShortRun,
+    device: &fastlewm_model::ComputeDevice,
 ) -> anyhow::Result<TrainOutcome> {
     let mut t = TrainConfig::paper_defaults(batch, steps, seed).with_recipe_clips(&model);
     t.lr = lr;
@@ -76,6 +85,7 @@ pub fn short_run(
         train: t,
         resume: false,
         stop_after: None,
+        device: device.device.clone(),
     };
     let mut obs = BarObserver {
         pb: bar(steps, "steps"),
@@ -119,6 +129,7 @@ pub fn model_config(model: &str, variant: &str, preset: &str, action_dim: usize)
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let ds = Dataset::open(&a.data)?;
+    let device = a.device.open()?;
     let model = model_config(&a.model, &a.variant, &a.preset, ds.action_dim())?;
     let mut train_cfg = TrainConfig::paper_defaults(a.batch_size, 0, a.seed).with_recipe_clips(&model);
     if let Some(lengths) = a.clip_lengths {
@@ -145,6 +156,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         train: train_cfg,
         resume: a.resume,
         stop_after: None,
+        device: device.device.clone(),
     };
     let mut obs = BarObserver {
         pb: bar(total, "steps"),

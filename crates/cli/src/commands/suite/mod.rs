@@ -15,7 +15,7 @@ use fastlewm_data::{CollectConfig, Dataset, collect};
 use fastlewm_train::RunDir;
 
 use crate::commands::eval::{self, write_json};
-use crate::commands::train::{model_config, short_run};
+use crate::commands::train::{ShortRun, model_config, short_run};
 use crate::progress::bar;
 use stage::{Ledger, Stage};
 
@@ -217,7 +217,19 @@ fn train_stage<'a>(
     let work = Box::new(move || {
         let ds = Dataset::open(&data)?;
         let config = model_config(model, variant, &r.preset, ds.action_dim())?;
-        let o = short_run(&out, &ds, config, r.batch, r.train_steps, r.lr, a.seed)?;
+        let device = crate::engine::open_device(a.engine.device.device)?;
+        let o = short_run(
+            &out,
+            &ds,
+            config,
+            ShortRun {
+                batch: r.batch,
+                steps: r.train_steps,
+                lr: r.lr,
+                seed: a.seed,
+            },
+            &device,
+        )?;
         println!(
             "      loss {:.4}, validation prediction {}",
             o.last.loss,
