@@ -3,7 +3,8 @@
 One plan = encode the current frame, then `iterations` CEM iterations of `samples` candidates
 over H action blocks of 5*A values (candidate 0 = the current mean, the `elites` lowest costs
 set the next mean and unbiased std, cost = ||zhat_H - z_goal||^2), in fp32 under
-torch.inference_mode with torch.set_num_threads(threads). Dynamics time = the `plan_anchor`
+torch.inference_mode with torch.set_num_threads(threads), on `--device` (cpu, or cuda: then every
+timing waits for the GPU with torch.cuda.synchronize()). Dynamics time = the `plan_anchor`
 call (once per plan) and the `predict_terminal_shared` calls, as in the Rust planner: the cost
 reads the terminal latent only, so Fast-LeWM's pointwise predictor runs on the last prefix, and
 every candidate starts at the plan's one anchor, so Fast-LeWM's latent token and its
@@ -47,6 +48,12 @@ UNSHARED = "torch-eager-unshared"
 SHARED_TOL = 1e-4
 
 
+def sync(device):
+    """Waits for queued GPU work, so a clock read after it counts that work."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def model_name(config):
     return "lewm" if config["kind"] == "lewm" else "fast-lewm"
 
@@ -56,12 +63,13 @@ class Bench:
 
     def __init__(self, config, args):
         self.config, self.args = config, args
-        self.model = randomise(WorldModel(config), seed=args.seed)
+        self.device = torch.device(args.device)
+        self.model = randomise(WorldModel(config), seed=args.seed).to(self.device)
         s = config["encoder"]["image_size"]
         g = torch.Generator().manual_seed(args.seed)
         # Frame content does not change the work; two fixed random frames stand in for the env's.
-        self.frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
-        goal_frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g)
+        self.frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g).to(self.device)
+        goal_frame = torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8, generator=g).to(self.device)
         self.block_dim = config["frameskip"] * config["action_dim"]
         m = self.model
         self.verbs = {
@@ -78,7 +86,7 @@ class Bench:
         last token alone; the shared anchor's state token, merged action linears and folded
         head) must give the full prediction's last latent."""
         g = torch.Generator().manual_seed(1)
-        cands = torch.randn(4, self.config["horizon"], self.block_dim, generator=g)
+        cands = torch.randn(4, self.config["horizon"], self.block_dim, generator=g).to(self.device)
         full = self.model.predict(self.goal, cands)[:, -1:]
         scale = max(full.abs().max().item(), 1.0)
         for name, last in (
@@ -116,25 +124,31 @@ class Bench:
         """One plan: (timings, the final mean [H, 5A]). `observe(z0, cands, costs)` (outside the
         timings' interest: --check-shared only) sees every iteration's candidates and costs."""
         a = self.args
-        h, bd = self.config["horizon"], self.block_dim
-        g = torch.Generator().manual_seed(seed)
+        h, bd, dev = self.config["horizon"], self.block_dim, self.device
+        g = torch.Generator(device=dev).manual_seed(seed)
+        sync(dev)
         t0 = time.perf_counter()
         z0 = encode(self.frame)
+        sync(dev)
         td = time.perf_counter()
         shared = anchor(z0)  # once per plan: dynamics work, as in the Rust engine's first call
+        sync(dev)
         dynamics = time.perf_counter() - td
-        mean, std = torch.zeros(h, bd), torch.ones(h, bd)
+        mean, std = torch.zeros(h, bd, device=dev), torch.ones(h, bd, device=dev)
         iteration_s = []
         for _ in range(a.iterations):
             ti = time.perf_counter()
-            cands = mean + std * torch.randn(a.samples, h, bd, generator=g)
+            cands = mean + std * torch.randn(a.samples, h, bd, generator=g, device=dev)
             cands[0] = mean
+            sync(dev)
             td = time.perf_counter()
             zhat = predict(shared, cands)
+            sync(dev)
             dynamics += time.perf_counter() - td
             costs = (zhat[:, -1] - self.goal).pow(2).sum(-1)
             elites = cands[torch.topk(costs, a.elites, largest=False).indices]
             mean, std = elites.mean(0), elites.std(0)  # std is unbiased
+            sync(dev)
             iteration_s.append(time.perf_counter() - ti)
             if observe is not None:
                 observe(z0, cands, costs)
@@ -180,8 +194,8 @@ class Bench:
         the shapes of the ops it runs. (Its attention count is 4 x queries x keys x width, the
         causal mask's hidden half included, where ours counts the keys a query sees: at paper
         size 0.05% of Fast-LeWM's total.)"""
-        cands = torch.zeros(self.args.samples, self.config["horizon"], self.block_dim)
-        z0 = torch.zeros(1, self.config["latent_dim"])
+        cands = torch.zeros(self.args.samples, self.config["horizon"], self.block_dim, device=self.device)
+        z0 = torch.zeros(1, self.config["latent_dim"], device=self.device)
         _, anchor, predict = self.verbs["torch-eager" if shared else UNSHARED]
         a = anchor(z0)
         with FlopCounterMode(display=False) as counter:
@@ -245,10 +259,16 @@ def standalone(benches, args):
     print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "models": models, "results": results}))
 
 
+def device_name(device):
+    """What the torch device is: `cpu`, or the GPU's name."""
+    d = torch.device(device)
+    return torch.cuda.get_device_name(d) if d.type == "cuda" else "cpu"
+
+
 def serve(benches, args):
     """Line protocol for the Rust benchmark: a ready line, then one reply per request line."""
     by_name = {model_name(b.config): b for b in benches}
-    ready = {"ready": True, "torch": torch.__version__, "threads": torch.get_num_threads()}
+    ready = {"ready": True, "torch": torch.__version__, "threads": torch.get_num_threads(), "device": device_name(args.device)}
     ready["models"] = [b.describe() for b in benches]
     print(json.dumps(ready), flush=True)
     for line in sys.stdin:
@@ -273,6 +293,7 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:N")
     p.add_argument(
         "--engines", default=",".join(ENGINES), help=f"standalone mode: engines to time ({UNSHARED} too)"
     )

@@ -5,7 +5,8 @@ One step = encode every frame of a clip batch (ViT + projector, BatchNorm on bat
 the prediction loss (LeWM: teacher-forced over the history window; Fast-LeWM: the dense prefix
 loss from the first latent; targets not detached), SIGReg on fresh unit projections, total =
 prediction + lambda * SIGReg, backward, global grad-norm clipping to 1.0 and AdamW (lr 5e-5,
-weight decay 1e-3, betas 0.9/0.999, eps 1e-8), in fp32 with torch.set_num_threads(threads).
+weight decay 1e-3, betas 0.9/0.999, eps 1e-8), in fp32 with torch.set_num_threads(threads), on
+`--device` (cpu, or cuda: each step's time then waits for the GPU).
 This is docs/model.md §2.5-2.6 as the Rust trainer implements it (crates/train/src/trainer.rs).
 
 Driven by the Rust command: started with one `--job` JSON per model ({"config": ModelConfig,
@@ -93,19 +94,20 @@ class Objective(nn.Module):
 class Trainer:
     """One model, its optimizer, the clip batch, and the eager / compiled objective."""
 
-    def __init__(self, job, seed):
+    def __init__(self, job, seed, device):
         self.config = c = job["config"]
         self.name = "lewm" if c["kind"] == "lewm" else "fast-lewm"
+        self.device = torch.device(device)
         torch.manual_seed(seed)
-        self.model = WorldModel(c).train()
+        self.model = WorldModel(c).train().to(self.device)
         self.objective = Objective(self.model)
         b, t, s, bd = job["batch"], job["steps"], job["image_size"], job["block_dim"]
         frames = np.fromfile(job["frames"], dtype=np.uint8)
         actions = np.fromfile(job["actions"], dtype=np.float32)
         if frames.size != b * t * s * s * 3 or actions.size != b * t * bd:
             raise ValueError(f"{job['frames']}: batch files do not hold [{b}, {t}, {s}, {s}, 3] + [{b}, {t}, {bd}]")
-        self.frames = torch.from_numpy(frames).view(b, t, s, s, 3)
-        self.actions = torch.from_numpy(actions).view(b, t, bd)
+        self.frames = torch.from_numpy(frames).view(b, t, s, s, 3).to(self.device)
+        self.actions = torch.from_numpy(actions).view(b, t, bd).to(self.device)
         self.batch = b
         # foreach=True: the multi-tensor AdamW, faster on CPU than the per-tensor default.
         self.optim = torch.optim.AdamW(
@@ -116,7 +118,7 @@ class Trainer:
 
     def projections(self, generator):
         a = torch.randn(self.config["latent_dim"], self.config["sigreg_projections"], generator=generator)
-        return a / a.norm(dim=0, keepdim=True)
+        return (a / a.norm(dim=0, keepdim=True)).to(self.device)
 
     def forward_for(self, engine):
         if engine not in ENGINES:
@@ -135,6 +137,8 @@ class Trainer:
         total.backward()
         nn.utils.clip_grad_norm_(self.model.parameters(), 1.0, foreach=True)
         self.optim.step()
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
         return loss
 
     def run(self, engine, steps, seed):
@@ -172,14 +176,17 @@ def main():
     p.add_argument("--job", action="append", required=True, help="a job JSON file (see above; repeatable)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:N")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     trainers = {}
     for path in args.job:
         with open(path) as f:
-            t = Trainer(json.load(f), args.seed)
+            t = Trainer(json.load(f), args.seed, args.device)
         trainers[t.name] = t
-    ready = {"ready": True, "torch": torch.__version__, "threads": torch.get_num_threads()}
+    d = torch.device(args.device)
+    name = torch.cuda.get_device_name(d) if d.type == "cuda" else "cpu"
+    ready = {"ready": True, "torch": torch.__version__, "threads": torch.get_num_threads(), "device": name}
     ready["models"] = [t.describe() for t in trainers.values()]
     print(json.dumps(ready), flush=True)
     for line in sys.stdin:

@@ -6,14 +6,14 @@ use std::collections::BTreeMap;
 
 use fastlewm_engine::{EngineKind, Precision, planning_model};
 use fastlewm_infer::PlanningModel;
-use fastlewm_model::{ModelConfig, ModelKind};
+use fastlewm_model::{ComputeDevice, ModelConfig, ModelKind};
 use fastlewm_plan::Planner;
 
 use crate::machine::{announce_round, fp32_peak_gflops, loadavg};
 use crate::plan::{PlanSetup, plan_setup};
 use crate::stats::{Spread, spread};
 use crate::torch_ref::{self, Budget, TORCH_ENGINES};
-use crate::{Engine, PlanRequest, write_json};
+use crate::{Engine, PlanRequest, engine_device, engine_label, write_json};
 
 /// One engine of the comparison: ours (fused or burn) or the PyTorch reference.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,9 +23,10 @@ enum Contender {
 }
 
 impl Contender {
-    fn name(self) -> &'static str {
+    /// The row name; burn on a GPU is `burn-wgpu` ([`engine_label`]).
+    fn name(self, device: &ComputeDevice) -> &'static str {
         match self {
-            Contender::Ours(e, p) => e.name(p),
+            Contender::Ours(e, p) => engine_label((e, p), device),
             Contender::Torch(t) => t,
         }
     }
@@ -70,6 +71,8 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
         samples,
         iterations,
         json,
+        device,
+        torch_device,
     } = req;
     let python = torch_ref::ensure_venv()?;
     let repeats = repeats.max(1);
@@ -90,7 +93,8 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
         let parameters = model.parameter_counts().parts;
         let mut ours = Vec::new();
         for &(engine, precision) in engines {
-            let mut m = planning_model(model.clone(), engine, precision)?;
+            let on = engine_device(engine, device);
+            let mut m = planning_model(model.clone(), engine, precision, &on.device)?;
             let goal = m.encode(&goal_frame, 1)?;
             ours.push(((engine, precision), m, goal));
         }
@@ -105,7 +109,7 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
         });
     }
     let configs: Vec<ModelConfig> = models.iter().map(|m| m.config.clone()).collect();
-    let mut torch = torch_ref::TorchWorker::start(&python, &configs, budget)?;
+    let mut torch = torch_ref::TorchWorker::start(&python, &configs, budget, torch_device)?;
     for m in &models {
         let t = torch
             .model(m.name)
@@ -114,10 +118,11 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
     }
     let load_start = loadavg();
     println!(
-        "preset {preset}, {samples} x {iterations} CEM, H = {}, fp32; torch {} ({} threads); load average {load_start}; measured fp32 peak {:.1} GFLOP/s; engine kernels {}",
+        "preset {preset}, {samples} x {iterations} CEM, H = {}, fp32; torch {} ({} threads, on {}); load average {load_start}; measured fp32 peak {:.1} GFLOP/s; engine kernels {}",
         models[0].config.horizon,
         torch.torch_version,
         torch.threads,
+        torch.device,
         fp32_peak_gflops(),
         fastlewm_engine::cpu::isa().name()
     );
@@ -172,7 +177,7 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
                     Ok(s) if round > 0 => samples_of.entry((mi, ci)).or_default().push(s),
                     Ok(_) => {}
                     Err(e) => {
-                        eprintln!("{} on {}: {e}", m.name, c.name());
+                        eprintln!("{} on {}: {e}", m.name, c.name(device));
                         errors.insert((mi, ci), e);
                     }
                 }
@@ -199,20 +204,33 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
             };
             outcomes.push(Outcome {
                 model: m.name,
-                engine: c.name(),
+                engine: c.name(device),
                 result,
                 note: notes.get(&(mi, ci)).cloned(),
             });
         }
     }
-    print_comparison(&outcomes, iterations);
-    let targets = print_targets(&outcomes, &models, &torch, iterations);
+    let on_cpu = |engine: &str| match engine {
+        "burn-wgpu" => false,
+        e if e.starts_with("torch") => torch_device == "cpu",
+        _ => true,
+    };
+    print_comparison(&outcomes, iterations, &on_cpu);
+    let targets = if device.is_cpu() && torch_device == "cpu" {
+        print_targets(&outcomes, &models, &torch, iterations)
+    } else {
+        print_gpu_targets(&outcomes)
+    };
     println!("load average before {load_start}, after {load_end}");
     if let Some(path) = json {
-        let results: Vec<serde_json::Value> = outcomes.iter().map(|o| outcome_json(o, iterations, repeats)).collect();
+        let results: Vec<serde_json::Value> = outcomes
+            .iter()
+            .map(|o| outcome_json(o, iterations, repeats, on_cpu(o.engine)))
+            .collect();
         let value = serde_json::json!({
             "peak_gflops": fp32_peak_gflops(), "isa": fastlewm_engine::cpu::isa().name(), "preset": preset, "samples": samples, "iterations": iterations,
             "repeats": repeats, "torch": torch.torch_version, "torch_threads": torch.threads,
+            "device": device.description, "torch_device": torch.device,
             "loadavg_start": load_start, "loadavg_end": load_end,
             "parameters": models.iter().map(|m| (m.name, m.parameters.values().sum::<usize>())).collect::<BTreeMap<_, _>>(),
             "results": results, "targets": targets,
@@ -222,7 +240,7 @@ pub(crate) fn compare_plan(req: PlanRequest) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn outcome_json(o: &Outcome, iterations: usize, repeats: usize) -> serde_json::Value {
+fn outcome_json(o: &Outcome, iterations: usize, repeats: usize, on_cpu: bool) -> serde_json::Value {
     match &o.result {
         Err(e) => serde_json::json!({ "model": o.model, "engine": o.engine, "error": e }),
         Ok((plan, dynamics, gflop)) => {
@@ -233,7 +251,8 @@ fn outcome_json(o: &Outcome, iterations: usize, repeats: usize) -> serde_json::V
                 "plan_s_median": plan.median, "plan_s_min": plan.min, "plan_s_max": plan.max,
                 "iteration_s_median": plan.median / it, "iteration_s_min": plan.min / it, "iteration_s_max": plan.max / it,
                 "dynamics_s_median": dynamics.median, "dynamics_s_min": dynamics.min, "dynamics_s_max": dynamics.max,
-                "gflop_per_iteration": gflop, "gflops": gflops, "percent_of_peak": 100.0 * gflops / fp32_peak_gflops(),
+                "gflop_per_iteration": gflop, "gflops": gflops,
+                "percent_of_peak": on_cpu.then(|| 100.0 * gflops / fp32_peak_gflops()),
                 "repeats": repeats, "note": o.note,
             })
         }
@@ -248,7 +267,7 @@ fn find<'a>(outcomes: &'a [Outcome], model: &str, engine: &str) -> Option<&'a (S
 }
 
 /// The table: per plan and per iteration (plan / iterations), dynamics, FLOPs and rates.
-fn print_comparison(outcomes: &[Outcome], iterations: usize) {
+fn print_comparison(outcomes: &[Outcome], iterations: usize, on_cpu: &dyn Fn(&str) -> bool) {
     println!(
         "| model | engine | plan (s): median [min, max] | iteration (ms): median [min, max] | dynamics / plan (s): median [min, max] | GFLOP / iteration | GFLOP/s | % of fp32 peak | plan vs torch-eager |"
     );
@@ -262,8 +281,14 @@ fn print_comparison(outcomes: &[Outcome], iterations: usize) {
                 let vs = find(outcomes, o.model, "torch-eager").map_or("-".into(), |(eager, _, _)| {
                     format!("{:.2}x", eager.median / plan.median)
                 });
+                // A share of the CPU's peak says nothing for a GPU row.
+                let pct = if on_cpu(o.engine) {
+                    format!("{:.0}%", 100.0 * gflops / fp32_peak_gflops())
+                } else {
+                    "-".into()
+                };
                 println!(
-                    "| {} | {} | {:.3} [{:.3}, {:.3}] | {:.1} [{:.1}, {:.1}] | {:.3} [{:.3}, {:.3}] | {gflop:.2} | {gflops:.0} | {:.0}% | {vs} |",
+                    "| {} | {} | {:.3} [{:.3}, {:.3}] | {:.1} [{:.1}, {:.1}] | {:.3} [{:.3}, {:.3}] | {gflop:.2} | {gflops:.0} | {pct} | {vs} |",
                     o.model,
                     o.engine,
                     plan.median,
@@ -275,7 +300,6 @@ fn print_comparison(outcomes: &[Outcome], iterations: usize) {
                     dynamics.median,
                     dynamics.min,
                     dynamics.max,
-                    100.0 * gflops / fp32_peak_gflops()
                 );
             }
         }
@@ -283,6 +307,35 @@ fn print_comparison(outcomes: &[Outcome], iterations: usize) {
     for o in outcomes.iter().filter(|o| o.note.is_some()) {
         println!("{} on {}: {}", o.model, o.engine, o.note.as_deref().unwrap_or_default());
     }
+}
+
+/// On a GPU: burn-wgpu against torch eager on the GPU (goal: at least 0.5x its speed) and the
+/// Fast-LeWM / LeWM ratio per engine (the paper's 3.9x dynamics on an RTX 4090); returns them
+/// for the JSON.
+fn print_gpu_targets(outcomes: &[Outcome]) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    for model in ["lewm", "fast-lewm"] {
+        if let (Some(b), Some(t)) = (find(outcomes, model, "burn-wgpu"), find(outcomes, model, "torch-eager")) {
+            let ratio = t.0.median / b.0.median;
+            let met = ratio >= 0.5;
+            println!(
+                "target: {model} plan, torch-eager / burn-wgpu: {ratio:.2}x (need >= 0.50x): {}",
+                if met { "met" } else { "NOT met" }
+            );
+            out.push(serde_json::json!({ "target": format!("{model} plan, torch-eager / burn-wgpu"), "value": ratio, "goal": 0.5, "met": met }));
+        }
+    }
+    for engine in ["burn-wgpu", "torch-eager", "torch-compile"] {
+        if let (Some(l), Some(f)) = (find(outcomes, "lewm", engine), find(outcomes, "fast-lewm", engine)) {
+            println!(
+                "{engine}: Fast-LeWM / LeWM speed-up per plan: plan {:.2}x, dynamics {:.2}x (paper, RTX 4090: 3.9x dynamics)",
+                l.0.median / f.0.median,
+                l.1.median / f.1.median
+            );
+            out.push(serde_json::json!({ "ratio": format!("Fast-LeWM / LeWM, {engine}"), "plan": l.0.median / f.0.median, "dynamics": l.1.median / f.1.median }));
+        }
+    }
+    out
 }
 
 /// The targets and the Fast-LeWM / LeWM ratios next to the FLOP ratios; returns them

@@ -23,9 +23,35 @@ pub use machine::fp32_peak_gflops;
 pub use timing::{PlanTimes, time_plan};
 
 use fastlewm_engine::{EngineKind, Precision};
+use fastlewm_model::{ComputeDevice, DeviceChoice};
 
 /// One engine to time: its implementation and number format.
 pub(crate) type Engine = (EngineKind, Precision);
+
+/// Where an engine runs: the fused engine always on the CPU, burn's forward on `--device`.
+pub(crate) fn engine_device(engine: EngineKind, device: &ComputeDevice) -> ComputeDevice {
+    match engine {
+        EngineKind::Fused => ComputeDevice::cpu(),
+        EngineKind::Burn => device.clone(),
+    }
+}
+
+/// An engine's row name: `burn-wgpu` for burn on a GPU, else the engine's own name.
+pub(crate) fn engine_label((engine, precision): Engine, device: &ComputeDevice) -> &'static str {
+    match engine {
+        EngineKind::Burn if !device.is_cpu() => "burn-wgpu",
+        _ => engine.name(precision),
+    }
+}
+
+/// Opens `--device` for a benchmark and says what it is.
+pub(crate) fn open_device(choice: DeviceChoice) -> anyhow::Result<ComputeDevice> {
+    let d = fastlewm_model::device::open(choice).map_err(anyhow::Error::msg)?;
+    if !d.is_cpu() {
+        println!("device: {}", d.description);
+    }
+    Ok(d)
+}
 
 /// One `bench plan` request: the engines to time, the CEM budget, the repeats, where the JSON
 /// goes; `preset` labels the rows ("run" for trained runs).
@@ -37,6 +63,10 @@ pub(crate) struct PlanRequest<'a> {
     pub samples: usize,
     pub iterations: usize,
     pub json: Option<&'a Path>,
+    /// Where burn's engine runs (the fused one is the CPU's).
+    pub device: &'a ComputeDevice,
+    /// The PyTorch reference's device (`cpu`, `cuda`) with `--compare-torch`.
+    pub torch_device: &'a str,
 }
 
 #[derive(clap::Subcommand)]
@@ -83,6 +113,13 @@ pub enum Command {
         /// at a preset (repeat the flag); frames come from the run's own env.
         #[arg(long, conflicts_with_all = ["preset", "compare_torch"])]
         run: Vec<std::path::PathBuf>,
+        /// Where burn's engine runs: `cpu`, `wgpu`, `wgpu:N`, `auto` (the fused engine is the
+        /// CPU's; a GPU needs the `wgpu` build, docs/gpu.md).
+        #[arg(long, default_value = "cpu")]
+        device: DeviceChoice,
+        /// The PyTorch reference's device with --compare-torch: `cpu`, `cuda`, `cuda:N`.
+        #[arg(long, default_value = "cpu")]
+        torch_device: String,
     },
     /// Training throughput (clips/s) of the trainer's step for LeWM and Fast-LeWM at a preset
     /// (default small), median over rounds; `--compare-torch` adds the PyTorch reference.
@@ -108,7 +145,10 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             json,
             compare_torch,
             run,
+            device,
+            torch_device,
         } => {
+            let device = open_device(device)?;
             let engine = engine_list(&engine, &precision);
             let preset = preset.unwrap_or_else(|| if compare_torch { "paper" } else { "tiny" }.into());
             let req = PlanRequest {
@@ -118,6 +158,8 @@ pub fn run(c: Command) -> anyhow::Result<()> {
                 samples,
                 iterations,
                 json: json.as_deref(),
+                device: &device,
+                torch_device: &torch_device,
             };
             if !run.is_empty() {
                 let setups = run

@@ -8,7 +8,7 @@ use fastlewm_model::{ModelConfig, ModelKind, WorldModel};
 use fastlewm_plan::{CemConfig, Planner};
 
 use crate::machine::fp32_peak_gflops;
-use crate::{PlanRequest, write_json};
+use crate::{PlanRequest, engine_device, engine_label, write_json};
 
 /// Everything one model's plan benchmark needs, the same for every engine.
 pub(crate) struct PlanSetup {
@@ -107,6 +107,8 @@ pub(crate) fn bench_setups(setups: Vec<PlanSetup>, req: PlanRequest) -> anyhow::
         samples,
         iterations,
         json,
+        device,
+        torch_device: _,
     } = req;
     let peak = fp32_peak_gflops();
     let isa = fastlewm_engine::cpu::isa().name();
@@ -127,7 +129,8 @@ pub(crate) fn bench_setups(setups: Vec<PlanSetup>, req: PlanRequest) -> anyhow::
         let horizon = planner.horizon();
         let flops = fastlewm_engine::plan_dynamics_flops(&config, samples, horizon);
         for &(engine, precision) in engines {
-            let mut m = planning_model(model.clone(), engine, precision)?;
+            let on = engine_device(engine, device);
+            let mut m = planning_model(model.clone(), engine, precision, &on.device)?;
             let goal = m.encode(&goal_frame, 1)?;
             let t = crate::time_plan(m.as_mut(), &planner, &frame, &goal, repeats)?;
             let gflop = match engine {
@@ -136,17 +139,19 @@ pub(crate) fn bench_setups(setups: Vec<PlanSetup>, req: PlanRequest) -> anyhow::
             } / 1e9;
             let gflops = gflop * iterations as f64 / t.dynamics_s;
             let name = config.kind.name();
-            let engine_name = engine.name(precision);
+            let engine_name = engine_label((engine, precision), device);
+            // A share of the CPU's peak says nothing for a GPU row.
+            let pct = if on.is_cpu() {
+                format!("{:.0}%", 100.0 * gflops / peak)
+            } else {
+                "-".into()
+            };
             println!(
-                "| {name} | {engine_name} | {:.3} | [{:.3}, {:.3}] | {:.3} | {gflop:.2} | {gflops:.0} | {:.0}% |",
-                t.dynamics_s,
-                t.dynamics_min_s,
-                t.dynamics_max_s,
-                t.total_s,
-                100.0 * gflops / peak
+                "| {name} | {engine_name} | {:.3} | [{:.3}, {:.3}] | {:.3} | {gflop:.2} | {gflops:.0} | {pct} |",
+                t.dynamics_s, t.dynamics_min_s, t.dynamics_max_s, t.total_s,
             );
             results.push(serde_json::json!({
-                "model": name, "engine": engine_name, "preset": preset,
+                "model": name, "engine": engine_name, "device": on.description, "preset": preset,
                 "plan_s_median": t.total_s, "iteration_s_median": t.total_s / iterations as f64,
                 "dynamics_s_median": t.dynamics_s, "dynamics_s_min": t.dynamics_min_s, "dynamics_s_max": t.dynamics_max_s,
                 "gflop_per_iteration": gflop, "gflops": gflops, "samples": samples, "iterations": iterations,
@@ -154,8 +159,8 @@ pub(crate) fn bench_setups(setups: Vec<PlanSetup>, req: PlanRequest) -> anyhow::
             }));
         }
     }
-    for &(engine, precision) in engines {
-        let engine_name = engine.name(precision);
+    for &e in engines {
+        let engine_name = engine_label(e, device);
         let pick = |model: &str| {
             results
                 .iter()

@@ -16,9 +16,14 @@ use serde::Deserialize;
 /// The torch engines the script runs, in the order the benchmark interleaves them.
 pub const TORCH_ENGINES: [&str; 2] = ["torch-eager", "torch-compile"];
 
-/// The source checkout this binary was built from (the script and the venv live there).
+/// The source checkout the scripts and the venv live in: `FASTLEWM_ROOT` when set (a binary
+/// carried to another machine, scripts/gpu-check.sh), else the checkout this binary was built
+/// from.
 pub fn project_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    match std::env::var_os("FASTLEWM_ROOT") {
+        Some(root) => PathBuf::from(root),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."),
+    }
 }
 
 pub fn script_path() -> PathBuf {
@@ -60,10 +65,20 @@ fn setup_step(cmd: &mut Command, what: &str) -> Result<(), String> {
     Err(format!("{what} failed ({}): {}", out.status, last.trim()))
 }
 
-/// The venv's Python, creating the venv and installing the reference requirements (torch
-/// among them) first when needed (one time; PyPI's default torch wheel brings its CUDA
-/// libraries along: several GB).
+/// The Python that runs the reference: `FASTLEWM_PYTHON` when set (used as it is, e.g. a
+/// machine's own `python3` with PyTorch and CUDA; it must import torch and numpy), else the
+/// project's venv, created with the reference requirements (torch among them) on first use
+/// (one time; PyPI's default torch wheel brings its CUDA libraries along: several GB).
 pub fn ensure_venv() -> anyhow::Result<PathBuf> {
+    if let Some(given) = std::env::var_os("FASTLEWM_PYTHON").filter(|p| !p.is_empty()) {
+        let given = PathBuf::from(given);
+        anyhow::ensure!(
+            imports_torch(&given),
+            "FASTLEWM_PYTHON={}: it cannot import torch and numpy",
+            given.display()
+        );
+        return Ok(given);
+    }
     let python = venv_python();
     if imports_torch(&python) {
         return Ok(python);
@@ -111,6 +126,8 @@ pub struct TorchModel {
 struct Ready {
     torch: String,
     threads: usize,
+    #[serde(default)]
+    device: String,
     models: Vec<TorchModel>,
 }
 
@@ -200,6 +217,8 @@ pub struct TorchWorker {
     worker: ScriptWorker,
     pub torch_version: String,
     pub threads: usize,
+    /// `cpu` or the GPU's name.
+    pub device: String,
     pub models: Vec<TorchModel>,
 }
 
@@ -219,11 +238,12 @@ pub fn temp_json(stem: &str, value: &impl serde::Serialize) -> anyhow::Result<Pa
 }
 
 impl TorchWorker {
-    /// Starts the script on `configs` (written as JSON to temporary files) and waits until it
-    /// has built the models and reported their parameter counts and FLOPs.
-    pub fn start(python: &Path, configs: &[ModelConfig], budget: Budget) -> anyhow::Result<Self> {
+    /// Starts the script on `configs` (written as JSON to temporary files) on torch device
+    /// `device` (`cpu`, `cuda`) and waits until it has built the models and reported their
+    /// parameter counts and FLOPs.
+    pub fn start(python: &Path, configs: &[ModelConfig], budget: Budget, device: &str) -> anyhow::Result<Self> {
         let mut paths = Vec::new();
-        let mut args: Vec<std::ffi::OsString> = vec!["--serve".into()];
+        let mut args: Vec<std::ffi::OsString> = vec!["--serve".into(), "--device".into(), device.into()];
         for (i, c) in configs.iter().enumerate() {
             let path = temp_json(&format!("torch-{i}"), c)?;
             args.extend(["--config".into(), path.clone().into()]);
@@ -248,6 +268,7 @@ impl TorchWorker {
             worker,
             torch_version: ready.torch,
             threads: ready.threads,
+            device: ready.device,
             models: ready.models,
         })
     }
@@ -348,7 +369,7 @@ mod tests {
             iterations: 2,
             elites: 3,
         };
-        let mut worker = TorchWorker::start(&python, &configs, budget).unwrap();
+        let mut worker = TorchWorker::start(&python, &configs, budget, "cpu").unwrap();
         for (config, name) in configs.iter().zip(["lewm", "fast-lewm"]) {
             let rust = WorldModel::new(config, &device).unwrap().parameter_counts();
             let torch = worker.model(name).unwrap().clone();

@@ -45,6 +45,13 @@ pub struct Args {
     /// Write the measurements as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Where our trainer runs: `cpu`, `wgpu`, `wgpu:N`, `auto` (a GPU needs the `wgpu` build,
+    /// docs/gpu.md).
+    #[arg(long, default_value = "cpu")]
+    pub device: fastlewm_model::DeviceChoice,
+    /// The PyTorch reference's device with --compare-torch: `cpu`, `cuda`, `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    pub torch_device: String,
 }
 
 /// One model's set-up, the same for every engine.
@@ -88,6 +95,8 @@ struct TorchTrainModel {
 struct Ready {
     torch: String,
     threads: usize,
+    #[serde(default)]
+    device: String,
     models: Vec<TorchTrainModel>,
 }
 
@@ -153,8 +162,9 @@ fn setup(
     let action_bytes: Vec<u8> = clips.actions.iter().flat_map(|a| a.to_le_bytes()).collect();
     write_bytes(&actions_file, &action_bytes)?;
     let files = (frames_file, actions_file, clips.steps, clips.block_dim);
-    device.seed(0);
-    let model = WorldModel::new(&config, device)?;
+    // Initialised on the CPU's generator and moved, as the trainer does.
+    cpu_device().seed(0);
+    let model = WorldModel::new(&config, &cpu_device())?.on_device(device)?;
     let parameters = model.parameter_counts().parts;
     let (frames, actions) = batch_tensors(clips, device);
     let train = TrainConfig::paper_defaults(batch, 1, 0);
@@ -175,6 +185,7 @@ fn burn_steps(m: &mut TrainModel, steps: usize, seed: u64, device: &Device) -> R
     let train = TrainConfig::paper_defaults(m.frames.dims()[0], 1, 0);
     let mut out = Steps::default();
     for s in 0..steps {
+        cpu_device().seed(seed * 1000 + s as u64);
         device.seed(seed * 1000 + s as u64);
         let model = m.model.take().ok_or("the model was lost in a failed step")?;
         let t0 = Instant::now();
@@ -187,6 +198,8 @@ fn burn_steps(m: &mut TrainModel, steps: usize, seed: u64, device: &Device) -> R
             train.grad_clip,
         )
         .map_err(|e| e.to_string())?;
+        // A GPU queues the optimizer's update: the step ends when the device has run it.
+        device.sync().map_err(|e| format!("the device failed: {e:?}"))?;
         match r {
             StepResult::Updated(model, loss) => {
                 out.step_s.push(t0.elapsed().as_secs_f64());
@@ -206,8 +219,8 @@ struct TorchTrain {
 
 /// Starts the torch script on the same batch files and checks its parameter counts against
 /// ours, part by part.
-fn start_torch(python: &Path, models: &[TrainModel], batch: usize) -> anyhow::Result<TorchTrain> {
-    let mut args: Vec<OsString> = vec!["--threads".into(), "2".into()];
+fn start_torch(python: &Path, models: &[TrainModel], batch: usize, device: &str) -> anyhow::Result<TorchTrain> {
+    let mut args: Vec<OsString> = vec!["--threads".into(), "2".into(), "--device".into(), device.into()];
     let mut jobs = Vec::new();
     for m in models {
         let (frames, actions, steps, block_dim) = &m.files;
@@ -279,17 +292,24 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let work = tempfile::Builder::new().prefix("fastlewm-bench-train").tempdir()?;
     eprintln!("collecting Two-Room clips at {image_size} px ...");
     let ds = collect_clips(&work.path().join("data"), image_size, batch)?;
-    let device = cpu_device().autodiff();
+    let compute = crate::open_device(a.device)?;
+    let device = compute.device.clone().autodiff();
+    let burn = if compute.is_cpu() { "burn" } else { "burn-wgpu" };
     let mut models = kinds
         .into_iter()
         .map(|k| setup(k, &a.preset, batch, &ds, work.path(), &device))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let mut torch = if a.compare_torch {
-        Some(start_torch(&torch_ref::ensure_venv()?, &models, batch)?)
+        Some(start_torch(
+            &torch_ref::ensure_venv()?,
+            &models,
+            batch,
+            &a.torch_device,
+        )?)
     } else {
         None
     };
-    let engines: Vec<&'static str> = std::iter::once("burn")
+    let engines: Vec<&'static str> = std::iter::once(burn)
         .chain(torch.iter().flat_map(|_| TORCH_ENGINES))
         .collect();
     let load_start = loadavg();
@@ -297,8 +317,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "preset {}, batch {batch} clips, {steps} steps x {repeats} rounds per engine, fp32{}; load average {load_start}",
         a.preset,
         torch.as_ref().map_or(String::new(), |t| format!(
-            "; torch {} ({} threads)",
-            t.ready.torch, t.ready.threads
+            "; torch {} ({} threads, on {})",
+            t.ready.torch, t.ready.threads, t.ready.device
         ))
     );
     for m in &models {
@@ -326,7 +346,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     continue;
                 }
                 let r = match (engine, torch.as_mut()) {
-                    ("burn", _) => burn_steps(m, steps, round as u64, &device),
+                    (e, _) if e == burn => burn_steps(m, steps, round as u64, &device),
                     (e, Some(t)) => t.steps(m.name, e, steps, round as u64)?,
                     (e, None) => Err(format!("{e} needs --compare-torch")),
                 };
@@ -372,13 +392,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             ));
         }
     }
-    print_table(&outcomes, batch);
+    let on_cpu = |engine: &str| match engine {
+        "burn-wgpu" => false,
+        e if e.starts_with("torch") => a.torch_device == "cpu",
+        _ => true,
+    };
+    print_table(&outcomes, batch, &on_cpu);
     println!("load average before {load_start}, after {load_end}");
     if let Some(path) = &a.json {
         let results: Vec<serde_json::Value> = outcomes.iter().map(|(o, f)| outcome_json(o, *f, batch)).collect();
         let value = serde_json::json!({
             "peak_gflops": fp32_peak_gflops(), "preset": a.preset, "batch": batch, "steps": steps, "repeats": repeats,
             "torch": torch.as_ref().map(|t| t.ready.torch.clone()),
+            "device": compute.description, "torch_device": torch.as_ref().map(|t| t.ready.device.clone()),
             "loadavg_start": load_start, "loadavg_end": load_end,
             "parameters": models.iter().map(|m| (m.name, m.parameters.values().sum::<usize>())).collect::<BTreeMap<_, _>>(),
             "results": results,
@@ -404,7 +430,7 @@ fn outcome_json(o: &Outcome, flop: f64, batch: usize) -> serde_json::Value {
 
 /// The table: step time, clips/s, FLOP rate (torch-counted FLOPs of one step), and the ratio to
 /// torch eager; losses show every engine trains.
-fn print_table(outcomes: &[(Outcome, f64)], batch: usize) {
+fn print_table(outcomes: &[(Outcome, f64)], batch: usize, on_cpu: &dyn Fn(&str) -> bool) {
     println!(
         "| model | engine | step (s): median [min, max] | clips/s | GFLOP / step | GFLOP/s | % of fp32 peak | vs torch-eager | loss first -> last |"
     );
@@ -423,7 +449,11 @@ fn print_table(outcomes: &[(Outcome, f64)], batch: usize) {
                     (
                         format!("{:.1}", flop / 1e9),
                         format!("{r:.0}"),
-                        format!("{:.0}%", 100.0 * r / fp32_peak_gflops()),
+                        if on_cpu(o.engine) {
+                            format!("{:.0}%", 100.0 * r / fp32_peak_gflops())
+                        } else {
+                            "-".into()
+                        },
                     )
                 } else {
                     ("-".into(), "-".into(), "-".into())
@@ -513,7 +543,7 @@ mod tests {
             .into_iter()
             .map(|n| setup(model_kind(n).unwrap(), "tiny", 2, &ds, tmp.path(), &device).unwrap())
             .collect();
-        let mut torch = start_torch(&python, &models, 2).unwrap();
+        let mut torch = start_torch(&python, &models, 2, "cpu").unwrap();
         for m in &models {
             let s = torch.steps(m.name, "torch-eager", 2, 1).unwrap().unwrap();
             assert_eq!(s.step_s.len(), 2);
