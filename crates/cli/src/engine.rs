@@ -82,6 +82,14 @@ fn load_run_with(run_dir: &Path, choice: EngineChoice, gradients: bool) -> anyho
     let dir = RunDir::new(run_dir);
     let run = dir.read_config()?;
     let model = WorldModel::load(&run.model, &dir.weights(), &cpu_device())?;
+    // Refused before a GPU is opened, so the error is the only line (`auto` is checked by the
+    // engine once it has resolved).
+    if choice.engine == Some(EngineKind::Fused) && matches!(choice.device.device, DeviceChoice::Wgpu(_)) {
+        anyhow::bail!(
+            "--engine fused runs on the CPU only: use --engine burn (the default off the CPU) with --device {}",
+            choice.device.device
+        );
+    }
     let device = choice.device.open()?;
     let engine = choice.engine_on(&device);
     let model = if gradients {

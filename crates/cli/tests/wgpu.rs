@@ -232,7 +232,7 @@ fn the_commands_train_and_evaluate_on_wgpu() {
     assert!(report["timing"]["dynamics_s"].as_f64().unwrap() > 0.0);
 
     // The analyses run there too: open-loop rollouts on the GPU. (`decode --device wgpu` is not
-    // run here: on lavapipe, autotuning its conv decoder's kernels alone took over 10 minutes.)
+    // run here: on lavapipe, 3 steps of its conv decoder at 64 px ran past 12 minutes.)
     let ol = tmp.path().join("ol");
     let (code, stdout, stderr) = fastlewm(&[
         "openloop",
@@ -258,7 +258,7 @@ fn the_commands_train_and_evaluate_on_wgpu() {
     // What cannot run is one line and a non-zero exit.
     for (extra, says) in [
         (&["--device", "wgpu", "--engine", "fused"][..], "CPU only"),
-        (&["--device", "wgpu:99"][..], "--device wgpu:99: there are"),
+        (&["--device", "wgpu:99"][..], "--device wgpu:99: no such adapter"),
     ] {
         let mut args = vec!["eval", "--run", r, "--data", d, "--episodes", "1"];
         args.extend_from_slice(extra);

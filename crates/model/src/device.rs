@@ -163,8 +163,11 @@ mod gpu {
 
     /// The adapters with the burn device kind that selects each (its index among its class).
     fn listed() -> Vec<(Adapter, DeviceKind)> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-        let mut infos: Vec<wgpu::AdapterInfo> = pollster_block(instance.enumerate_adapters(wgpu::Backends::all()))
+        // Vulkan, Metal, DX12 (what burn runs on); not GL, whose EGL probe prints errors of its own.
+        let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+        descriptor.backends = wgpu::Backends::PRIMARY;
+        let instance = wgpu::Instance::new(descriptor);
+        let mut infos: Vec<wgpu::AdapterInfo> = pollster_block(instance.enumerate_adapters(wgpu::Backends::PRIMARY))
             .into_iter()
             .map(|a| a.get_info())
             .collect();
@@ -236,7 +239,7 @@ mod gpu {
                 let Some((adapter, kind)) = list.get(n) else {
                     let names: Vec<String> = list.iter().enumerate().map(|(i, (a, _))| format!("{i}: {a}")).collect();
                     return Err(format!(
-                        "--device wgpu:{n}: there are {} adapters ({})",
+                        "--device wgpu:{n}: no such adapter; wgpu found {} ({})",
                         list.len(),
                         names.join("; ")
                     ));
