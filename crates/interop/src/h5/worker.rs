@@ -43,16 +43,24 @@ impl Worker {
             OwnedFd::from(rep_r),
             OwnedFd::from(rep_w),
         );
+        let parent_ends = [req_w.as_raw_fd(), rep_r.as_raw_fd()];
         // SAFETY: fork under the library lock: the child has one thread, and no libhdf5 call
-        // of another thread is half done in its copy of the library.
-        let pid = hdf5_metno::sync::sync(|| unsafe { libc::fork() });
+        // of another thread is half done in its copy of the library. The child never leaves
+        // the lock's scope: it keeps the (reentrant) lock as the thread that forked, so its
+        // own libhdf5 calls re-enter it. Releasing it in the child instead would hand it to a
+        // parent thread that was waiting for it at the fork, which the child does not have,
+        // and the child's next libhdf5 call would wait forever (seen when two tests read
+        // HDF5 files at once).
+        let pid = hdf5_metno::sync::sync(|| {
+            let pid = unsafe { libc::fork() };
+            if pid == 0 {
+                child(path, req_r, rep_w, &parent_ends);
+            }
+            pid
+        });
         if pid < 0 {
             return Err(fail(io::Error::last_os_error()));
         }
-        if pid == 0 {
-            child(path, req_r, rep_w, &[req_w.as_raw_fd(), rep_r.as_raw_fd()]);
-        }
-        drop((req_r, rep_w));
         let mut w = Worker {
             pid,
             path: path.to_path_buf(),
