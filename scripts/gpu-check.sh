@@ -65,16 +65,16 @@ command -v nvidia-smi > /dev/null && nvidia-smi --query-gpu=name,driver_version,
 
 if [ $quick -eq 1 ]; then
   # lavapipe compiles every kernel with LLVM on first use: the test set takes ~10 minutes there.
-  small=tiny paper=tiny train_batch=4 paper_batch=4 samples=32 iterations=3 tests_limit=1200
+  small=tiny paper=tiny train_batch=4 paper_batch=4 samples=32 iterations=3 tests_limit=1200 bench_limit=900
 else
-  small=small paper=paper train_batch=128 paper_batch=128 samples=300 iterations=30 tests_limit=300
+  small=small paper=paper train_batch=128 paper_batch=128 samples=300 iterations=30 tests_limit=300 bench_limit=400
 fi
 step wgpu-tests "$tests_limit" "$bin/wgpu-tests" --test-threads 1
-step bench-train-small 300 "$bin/fastlewm" bench train --preset "$small" --batch "$train_batch" --steps 3 --repeats 2 \
+step bench-train-small "$bench_limit" "$bin/fastlewm" bench train --preset "$small" --batch "$train_batch" --steps 3 --repeats 2 \
   --device wgpu --compare-torch --torch-device "$torch_device" --json "$out/bench-train-$small.json"
-[ "$paper" != "$small" ] && step bench-train-paper 400 "$bin/fastlewm" bench train --preset "$paper" --batch "$paper_batch" --steps 3 --repeats 2 \
+[ "$paper" != "$small" ] && step bench-train-paper "$bench_limit" "$bin/fastlewm" bench train --preset "$paper" --batch "$paper_batch" --steps 3 --repeats 2 \
   --device wgpu --compare-torch --torch-device "$torch_device" --json "$out/bench-train-$paper.json"
-step bench-plan-paper 400 "$bin/fastlewm" bench plan --preset "$paper" --engine burn --samples "$samples" \
+step bench-plan-paper "$bench_limit" "$bin/fastlewm" bench plan --preset "$paper" --engine burn --samples "$samples" \
   --iterations "$iterations" --repeats 3 --device wgpu --compare-torch --torch-device "$torch_device" \
   --json "$out/bench-plan-$paper.json"
 for f in "$out"/bench-*.log; do

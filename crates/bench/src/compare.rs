@@ -313,16 +313,21 @@ fn print_comparison(outcomes: &[Outcome], iterations: usize, on_cpu: &dyn Fn(&st
 /// Fast-LeWM / LeWM ratio per engine (the paper's 3.9x dynamics on an RTX 4090); returns them
 /// for the JSON.
 fn print_gpu_targets(outcomes: &[Outcome]) -> Vec<serde_json::Value> {
+    // The paper's CEM seconds per 50-episode Two-Room evaluation on an RTX 4090; our 50-episode
+    // evaluations make 72-79 plans (docs/results.md), so the strictest per-plan goal is total / 79.
+    const PAPER_CEM_PER_EVALUATION: [(&str, f64); 2] = [("lewm", 54.4), ("fast-lewm", 28.3)];
+    const PLANS_PER_EVALUATION: f64 = 79.0;
     let mut out = Vec::new();
-    for model in ["lewm", "fast-lewm"] {
-        if let (Some(b), Some(t)) = (find(outcomes, model, "burn-wgpu"), find(outcomes, model, "torch-eager")) {
-            let ratio = t.0.median / b.0.median;
-            let met = ratio >= 0.5;
+    for (model, paper_total) in PAPER_CEM_PER_EVALUATION {
+        if let Some(b) = find(outcomes, model, "burn-wgpu") {
+            let goal = paper_total / PLANS_PER_EVALUATION;
+            let met = b.0.median < goal;
             println!(
-                "target: {model} plan, torch-eager / burn-wgpu: {ratio:.2}x (need >= 0.50x): {}",
+                "target: {model} CEM per plan on burn-wgpu {:.3} s, below the paper's RTX 4090 {goal:.3} s ({paper_total} s / {PLANS_PER_EVALUATION} plans; at 300 x 30 only): {}",
+                b.0.median,
                 if met { "met" } else { "NOT met" }
             );
-            out.push(serde_json::json!({ "target": format!("{model} plan, torch-eager / burn-wgpu"), "value": ratio, "goal": 0.5, "met": met }));
+            out.push(serde_json::json!({ "target": format!("{model} CEM per plan on burn-wgpu (s)"), "value": b.0.median, "goal": goal, "met": met }));
         }
     }
     for engine in ["burn-wgpu", "torch-eager", "torch-compile"] {
