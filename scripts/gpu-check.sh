@@ -9,7 +9,8 @@
 #
 # --quick: the same steps at toy sizes (tiny preset, small budgets), for a software Vulkan
 # driver such as Mesa's lavapipe, where the full sizes would take hours; CI-sized.
-# Budget: the full run fits in 8 minutes on an H100 (docs/gpu.md gives the split).
+# Budget: the steps' time limits add up to 8 minutes (90 s for the tests, 130 s per benchmark);
+# a step past its limit is reported as failed with what it printed. Not yet timed on a GPU.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 quick=0
@@ -67,7 +68,7 @@ if [ $quick -eq 1 ]; then
   # lavapipe compiles every kernel with LLVM on first use: the test set takes ~10 minutes there.
   small=tiny paper=tiny train_batch=4 paper_batch=4 samples=32 iterations=3 tests_limit=1200 bench_limit=900
 else
-  small=small paper=paper train_batch=128 paper_batch=128 samples=300 iterations=30 tests_limit=300 bench_limit=400
+  small=small paper=paper train_batch=128 paper_batch=128 samples=300 iterations=30 tests_limit=90 bench_limit=130
 fi
 step wgpu-tests "$tests_limit" "$bin/wgpu-tests" --test-threads 1
 step bench-train-small "$bench_limit" "$bin/fastlewm" bench train --preset "$small" --batch "$train_batch" --steps 3 --repeats 2 \
