@@ -97,17 +97,16 @@ fn training_steps_on_wgpu_match_the_cpu() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = Dataset::open(&dataset(tmp.path())).unwrap();
     let (cpu, gpu) = (ComputeDevice::cpu(), gpu());
-    for kind in [ModelKind::Lewm] {
-        let on_cpu = tmp.path().join(format!("{}-cpu", kind.name()));
-        let on_gpu = tmp.path().join(format!("{}-gpu", kind.name()));
-        train(&on_cpu, &ds, &request(kind, 3, &cpu), &mut Silent).unwrap();
-        train(&on_gpu, &ds, &request(kind, 3, &gpu), &mut Silent).unwrap();
-        let (a, b) = (losses(&on_cpu), losses(&on_gpu));
-        assert_eq!(a.len(), 3);
-        assert_close(&format!("{} losses", kind.name()), &a, &b, 1e-3);
-        // The loss moved: three real steps, not one repeated forward.
-        assert!(a[0] != a[2], "{a:?}");
-    }
+    let kind = ModelKind::Lewm;
+    let on_cpu = tmp.path().join("lewm-cpu");
+    let on_gpu = tmp.path().join("lewm-gpu");
+    train(&on_cpu, &ds, &request(kind, 3, &cpu), &mut Silent).unwrap();
+    train(&on_gpu, &ds, &request(kind, 3, &gpu), &mut Silent).unwrap();
+    let (a, b) = (losses(&on_cpu), losses(&on_gpu));
+    assert_eq!(a.len(), 3);
+    assert_close("lewm losses", &a, &b, 1e-3);
+    // The loss moved: three real steps, not one repeated forward.
+    assert!(a[0] != a[2], "{a:?}");
 }
 
 #[test]
