@@ -62,6 +62,12 @@ pub fn attend_one<'a>(
         unsafe { attend_one_fma(q, heads, head_dim, n, kv, ctx) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::avx2() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        unsafe { attend_one_avx2(q, heads, head_dim, n, kv, ctx) };
+        return;
+    }
     attend_one_body(q, heads, head_dim, n, kv, ctx);
 }
 
@@ -73,6 +79,21 @@ use crate::cpu::wide as has_fma;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 fn attend_one_fma<'a>(
+    q: &[f32],
+    heads: usize,
+    head_dim: usize,
+    n: usize,
+    kv: impl Fn(usize) -> (&'a [f32], &'a [f32]),
+    ctx: &mut [f32],
+) {
+    attend_one_body(q, heads, head_dim, n, kv, ctx);
+}
+
+/// The portable body auto-vectorised for AVX2 (the dynamics' few keys per query make it a small
+/// share of a plan; the 16-lane path above is for AVX-512 only).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn attend_one_avx2<'a>(
     q: &[f32],
     heads: usize,
     head_dim: usize,
@@ -207,6 +228,26 @@ pub fn attend_all(
         unsafe { attend_all_fma(qkv, t, queries, heads, head_dim, scores, ctx) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::avx2() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        unsafe { attend_all_avx2(qkv, t, queries, heads, head_dim, scores, ctx) };
+        return;
+    }
+    attend_all_body(qkv, t, queries, heads, head_dim, scores, ctx);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn attend_all_avx2(
+    qkv: &[f32],
+    t: usize,
+    queries: Range<usize>,
+    heads: usize,
+    head_dim: usize,
+    scores: &mut [f32],
+    ctx: &mut [f32],
+) {
     attend_all_body(qkv, t, queries, heads, head_dim, scores, ctx);
 }
 

@@ -1,7 +1,7 @@
 //! Element-wise activations without libm: a polynomial `exp`, a rational `erf` accurate to
 //! ~3e-7 (absolute), exact-form GELU `x/2 (1 + erf(x/sqrt 2))` and SiLU. The slice versions run the
-//! same formulas in AVX-512 intrinsics when the CPU has it (chosen at run time), the scalar
-//! ones elsewhere. They use `mul_add`, one instruction with FMA; elsewhere libm's exact fma
+//! same formulas in AVX-512 or AVX2 intrinsics when the CPU has them (chosen at run time), the
+//! scalar ones elsewhere. They use `mul_add`, one instruction with FMA; elsewhere libm's exact fma
 //! (slow, correct).
 
 /// e^x in f32: x = n ln2 + r with |r| <= ln2/2, e^r by its degree-7 Taylor polynomial
@@ -82,7 +82,8 @@ pub fn silu(x: f32) -> f32 {
     x / (1.0 + exp(-x))
 }
 
-/// A slice version of a scalar activation: the AVX-512 code in `wide` where the CPU has it.
+/// A slice version of a scalar activation: the AVX-512 code in `wide` or the AVX2 code in
+/// `narrow` where the CPU has it.
 macro_rules! slice_fn {
     ($(#[$doc:meta])* $name:ident, $wide:ident, $scalar:ident) => {
         $(#[$doc])*
@@ -91,6 +92,12 @@ macro_rules! slice_fn {
             if crate::cpu::wide() {
                 // SAFETY: the CPU has AVX-512F and DQ.
                 unsafe { wide::$wide(xs) };
+                return;
+            }
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::avx2() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                unsafe { narrow::$wide(xs) };
                 return;
             }
             xs.iter_mut().for_each(|v| *v = $scalar(*v));
@@ -238,6 +245,111 @@ pub(crate) mod wide {
     #[target_feature(enable = "avx512f,avx512dq")]
     pub unsafe fn silu(xs: &mut [f32]) {
         map!(xs, silu16)
+    }
+}
+
+/// The slice versions in AVX2 and FMA, 8 lanes: the formulas of `wide`, with the reciprocal
+/// from `vrcpps` (relative error 1.5 * 2^-12) and one Newton step (~5e-7), and `2^n` built in
+/// the exponent bits as the scalar [`super::exp`] does (AVX2 has no `vscalefps`). Used by the
+/// 256-bit product kernel's stores and the slice passes on CPUs without AVX-512.
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod narrow {
+    use std::arch::x86_64::*;
+
+    /// 1 / d: `vrcpps` and one Newton step.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn recip(d: __m256) -> __m256 {
+        let t = _mm256_rcp_ps(d);
+        _mm256_fmadd_ps(t, _mm256_fnmadd_ps(d, t, _mm256_set1_ps(1.0)), t)
+    }
+
+    /// e^x as [`super::exp`], clamped to [-87, 88] so that 2^n stays a normal number.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn exp(x: __m256) -> __m256 {
+        let x = _mm256_max_ps(_mm256_set1_ps(-87.0), _mm256_min_ps(_mm256_set1_ps(88.0), x));
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm256_mul_ps(
+            x,
+            _mm256_set1_ps(std::f32::consts::LOG2_E),
+        ));
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_145_75), x);
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm256_set1_ps(1.0 / 5040.0);
+        for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
+        }
+        let bits = _mm256_slli_epi32::<23>(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)));
+        _mm256_mul_ps(p, _mm256_castsi256_ps(bits))
+    }
+
+    /// GELU of 8 lanes, as [`super::gelu`].
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(crate) fn gelu8(x: __m256) -> __m256 {
+        use super::{ERF_CLAMP, ERF_P, ERF_Q};
+        let xs = _mm256_mul_ps(x, _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        // min/max return their second operand when either is NaN: NaN stays NaN.
+        let c = _mm256_max_ps(_mm256_set1_ps(-ERF_CLAMP), _mm256_min_ps(_mm256_set1_ps(ERF_CLAMP), xs));
+        let t = _mm256_mul_ps(c, c);
+        let mut p = _mm256_set1_ps(ERF_P[5]);
+        let mut q = _mm256_set1_ps(ERF_Q[5]);
+        for i in (0..5).rev() {
+            p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(ERF_P[i]));
+            q = _mm256_fmadd_ps(q, t, _mm256_set1_ps(ERF_Q[i]));
+        }
+        let erf = _mm256_mul_ps(_mm256_mul_ps(c, p), recip(q));
+        let half = _mm256_mul_ps(x, _mm256_set1_ps(0.5));
+        _mm256_fmadd_ps(half, erf, half)
+    }
+
+    /// SiLU of 8 lanes, as [`super::silu`].
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(crate) fn silu8(x: __m256) -> __m256 {
+        let e = exp(_mm256_sub_ps(_mm256_setzero_ps(), x));
+        _mm256_mul_ps(x, recip(_mm256_add_ps(e, _mm256_set1_ps(1.0))))
+    }
+
+    /// `$f` over the slice, 8 lanes at a time, the tail through a stack copy.
+    macro_rules! map {
+        ($xs:expr, $f:ident) => {{
+            let mut chunks = $xs.chunks_exact_mut(8);
+            for c in &mut chunks {
+                // SAFETY: c holds 8 floats.
+                unsafe { _mm256_storeu_ps(c.as_mut_ptr(), $f(_mm256_loadu_ps(c.as_ptr()))) };
+            }
+            let rest = chunks.into_remainder();
+            if !rest.is_empty() {
+                let mut tail = [0f32; 8];
+                tail[..rest.len()].copy_from_slice(rest);
+                // SAFETY: tail holds 8 floats.
+                unsafe { _mm256_storeu_ps(tail.as_mut_ptr(), $f(_mm256_loadu_ps(tail.as_ptr()))) };
+                let n = rest.len();
+                rest.copy_from_slice(&tail[..n]);
+            }
+        }};
+    }
+
+    /// # Safety
+    /// AVX2 and FMA present.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn gelu(xs: &mut [f32]) {
+        map!(xs, gelu8)
+    }
+
+    /// # Safety
+    /// AVX2 and FMA present.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn exp_all(xs: &mut [f32]) {
+        map!(xs, exp)
+    }
+
+    /// # Safety
+    /// AVX2 and FMA present.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn silu(xs: &mut [f32]) {
+        map!(xs, silu8)
     }
 }
 

@@ -1,5 +1,8 @@
-//! The fp32 matrix product `y = x W + b` against a [`PackedMatrix`], with an AVX-512 register
-//! tile of `MR x NR` (6 x 64: 24 accumulators) and a portable fallback.
+//! The fp32 matrix product `y = x W + b` against a [`PackedMatrix`]: an AVX-512 register tile of
+//! `MR x NR` (6 x 64: 24 accumulators, `kernel/avx512.rs`), an AVX2 one of `MR x 16` (12
+//! accumulators, a quarter panel at a time: `kernel/avx2.rs`; on the 2-core Zen 3 it took the
+//! Fast-LeWM paper plan from the portable body's to 76% of the fp32 peak) and a portable
+//! fallback, with the next block's prefetch shared by both SIMD walks (`kernel/prefetch.rs`).
 //!
 //! Why 6 x 64 and not 12 x 32 (the same 24 accumulators): each k-step is four panel loads and
 //! six broadcasts for 24 FMAs instead of two and twelve, and the broadcasts come from rows of
@@ -12,16 +15,20 @@
 //! step of the kernel reads the panel and broadcasts straight from the rows of `x` (packing `x`
 //! as well measured slower: it is read only `N / NR` times). The bias initialises the
 //! accumulators of the first k-block; later blocks add onto `y`. While one panel block
-//! computes, the next is prefetched into L2 a slice per row tile: the dynamics' weights come
-//! from L3 (a plan cycles through ~30 MiB of them), and without it the first tile of every
-//! block waited on them. The slice is spread through the tile's k-loop, a line per group of four
-//! k-steps: issued as a burst it stalled the tile on the fill buffers. Edge columns are
-//! masked, edge rows use a narrower tile of the same kernel.
+//! computes, the next is prefetched into L2 a slice per row tile (`prefetch`). Edge columns
+//! are masked, edge rows use a narrower tile of the same kernel.
 
 use std::ops::Range;
 
 use crate::gelu::Activation;
 use crate::packed::{NR, PackedMatrix};
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod prefetch;
 
 /// Rows per register tile.
 pub const MR: usize = 6;
@@ -152,7 +159,14 @@ pub fn matmul_part(a: Lhs, w: &PackedMatrix, part: &Part, y: Out) {
     if crate::cpu::wide() {
         // SAFETY: the CPU has AVX-512F, DQ and FMA; the asserts above bound every row and
         // column the kernel reads from x or writes to y.
-        unsafe { avx512::matmul(x, rows, ldx, w, cols, ks, start, act, part.then, y, ldy) };
+        unsafe { avx512::matmul(Lhs::new(x, rows, ldx), w, part, Out::new(y, ldy)) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::avx2() {
+        // SAFETY: the CPU has AVX2 and FMA; the asserts above bound every row and column the
+        // kernel reads from x or writes to y.
+        unsafe { avx2::matmul(Lhs::new(x, rows, ldx), w, part, Out::new(y, ldy)) };
         return;
     }
     portable(
@@ -221,200 +235,6 @@ pub fn portable(a: Lhs, w: &PackedMatrix, part: &Part, y: Out) {
                 .iter_mut()
                 .zip(&acc)
                 .for_each(|(y, a)| *y += a);
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-mod avx512 {
-    use std::arch::x86_64::*;
-
-    use std::ops::Range;
-
-    use super::{MR, Start, Then};
-    use crate::gelu::{Activation, wide};
-    use crate::packed::{NR, PackedMatrix};
-    /// AVX-512 registers per panel row.
-    const NV: usize = NR / 16;
-    /// k-steps per unrolled group of the tile's loop.
-    const GROUP: usize = 4;
-
-    /// # Safety
-    /// AVX-512F, DQ and FMA present; `x`, `y`, `cols`, `ks`, `start` as checked by
-    /// [`super::matmul_part`].
-    #[target_feature(enable = "avx512f,avx512dq,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn matmul(
-        x: &[f32],
-        rows: usize,
-        ldx: usize,
-        w: &PackedMatrix,
-        cols: Range<usize>,
-        ks: Range<usize>,
-        start: Start,
-        act: Option<Activation>,
-        then: Then,
-        y: &mut [f32],
-        ldy: usize,
-    ) {
-        let (p0, p1) = (cols.start / NR, cols.end.div_ceil(NR));
-        let yp = y.as_mut_ptr();
-        let tiles = rows.div_ceil(MR);
-        let kcb = super::k_block(ks.len());
-        // After the last pass: the next product's first block, where the caller said.
-        let then = then.0;
-        for k0 in ks.clone().step_by(kcb) {
-            let kc = kcb.min(ks.end - k0);
-            for p in p0..p1 {
-                let c0 = p * NR;
-                let width = NR.min(cols.end - c0);
-                let mask = if width == NR { u64::MAX } else { (1u64 << width) - 1 };
-                let b = w.block(p, k0, kc).as_ptr();
-                let init = match (k0 == ks.start, start) {
-                    (true, Start::Bias(bias)) => Some(bias[c0..].as_ptr()),
-                    _ => None,
-                };
-                // The activation once the sums are complete: after the last k-block.
-                let act = if k0 + kcb >= ks.end { act } else { None };
-                // The block the next pass needs: fetched into L2 a slice per row tile while
-                // this one computes (from L3 the first tile would otherwise wait on it).
-                let at = |b: &[f32]| Some((b.as_ptr(), b.len()));
-                let next = if p + 1 < p1 {
-                    at(w.block(p + 1, k0, kc))
-                } else if k0 + kcb < ks.end {
-                    at(w.block(p0, k0 + kcb, kcb.min(ks.end - k0 - kcb)))
-                } else {
-                    then
-                };
-                let lines = next.map_or(0, |(_, len)| len / 16);
-                let per_tile = lines.div_ceil(tiles);
-                for (ti, t0) in (0..rows).step_by(MR).enumerate() {
-                    // This tile's slice of the next block, issued through its k-loop (a burst
-                    // of ~40 prefetches at the tile's start stalled on the fill buffers).
-                    let pf = match next {
-                        Some((nb, _)) => {
-                            let first = (ti * per_tile).min(lines);
-                            // first * 16 <= the block's length.
-                            (nb.wrapping_add(first * 16), ((ti + 1) * per_tile).min(lines) - first)
-                        }
-                        None => (std::ptr::null(), 0),
-                    };
-                    let (a, lda) = (x[t0 * ldx + k0 - ks.start..].as_ptr(), ldx);
-                    // SAFETY: rows t0..t0 + r of y exist (checked by the caller) and columns
-                    // c0 - cols.start + width <= cols.len() <= ldy; the mask keeps every access
-                    // inside them.
-                    let c = unsafe { yp.add(t0 * ldy + c0 - cols.start) };
-                    // SAFETY: a: r rows of kc floats at stride ldx (checked by the caller), b: kc * NR
-                    // floats; see above for c.
-                    unsafe {
-                        match MR.min(rows - t0) {
-                            6 => tile::<6>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            5 => tile::<5>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            4 => tile::<4>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            3 => tile::<3>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            2 => tile::<2>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                            _ => tile::<1>(a, lda, b, kc, c, ldy, init, act, mask, pf),
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    /// One `R x NR` tile: `c = act(init + a b)` (`init` the bias row, or `c` itself when `None`;
-    /// no activation when `act` is `None`).
-    ///
-    /// # Safety
-    /// AVX-512F, DQ and FMA present; `a` holds `R` rows of `kc` floats at stride `lda`, `b` `kc * NR`; `c` rows
-    /// `0..R` at stride `ldc` are valid for the columns set in `mask`, as is `init`. `prefetch`:
-    /// (first line, lines) of 16 floats to fetch into L2 on the way.
-    #[target_feature(enable = "avx512f,avx512dq,fma")]
-    #[inline]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn tile<const R: usize>(
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        kc: usize,
-        c: *mut f32,
-        ldc: usize,
-        init: Option<*const f32>,
-        act: Option<Activation>,
-        mask: u64,
-        prefetch: (*const f32, usize),
-    ) {
-        let (pf, lines) = prefetch;
-        let lane: [u16; NV] = std::array::from_fn(|j| (mask >> (16 * j)) as u16);
-        let mut acc = [[_mm512_setzero_ps(); NV]; R];
-        // SAFETY (all blocks below): the pointer ranges are those the contract names; masked
-        // loads and stores touch only the columns in `mask`.
-        match init {
-            Some(bias) => unsafe {
-                let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(lane[j], bias.add(16 * j)));
-                acc.iter_mut().for_each(|row| *row = bv);
-            },
-            None => unsafe {
-                for (i, row) in acc.iter_mut().enumerate() {
-                    for (j, v) in row.iter_mut().enumerate() {
-                        *v = _mm512_maskz_loadu_ps(lane[j], c.add(i * ldc + 16 * j));
-                    }
-                }
-            },
-        }
-        // One pointer per row, so each broadcast addresses `row + 4 kk + displacement`.
-        let rows: [*const f32; R] = std::array::from_fn(|i| unsafe { a.add(i * lda) });
-        // k-step `kk`: one panel row against every row's `a[kk]` (a macro: a closure here
-        // does not inherit the AVX-512 target features).
-        macro_rules! step {
-            ($kk:expr) => {
-                unsafe {
-                    let kk = $kk;
-                    let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_loadu_ps(b.add(kk * NR + 16 * j)));
-                    for (row, p) in acc.iter_mut().zip(&rows) {
-                        let av = _mm512_set1_ps(*p.add(kk));
-                        for (v, w) in row.iter_mut().zip(&bv) {
-                            *v = _mm512_fmadd_ps(av, *w, *v);
-                        }
-                    }
-                }
-            };
-        }
-        // Steps in groups of four, the prefetch test once per group: a k-step at a time the
-        // row addresses and that test were ~10 scalar instructions per 24 FMAs, competing for
-        // the FMA ports.
-        let groups = kc / GROUP;
-        let per_group = lines.div_ceil(groups.max(1));
-        let (mut issued, mut kk) = (0, 0);
-        while kk + GROUP <= kc {
-            for _ in 0..per_group {
-                if issued < lines {
-                    // A prefetch never faults; `wrapping_add`, as a hint's block may be one a
-                    // caller named for a product that never came.
-                    _mm_prefetch::<_MM_HINT_T1>(pf.wrapping_add(issued * 16).cast());
-                    issued += 1;
-                }
-            }
-            for u in 0..GROUP {
-                step!(kk + u);
-            }
-            kk += GROUP;
-        }
-        while kk < kc {
-            step!(kk);
-            kk += 1;
-        }
-        for line in issued..lines {
-            _mm_prefetch::<_MM_HINT_T1>(pf.wrapping_add(line * 16).cast());
-        }
-        match act {
-            Some(Activation::Gelu) => acc.iter_mut().flatten().for_each(|v| *v = wide::gelu16(*v)),
-            Some(Activation::Silu) => acc.iter_mut().flatten().for_each(|v| *v = wide::silu16(*v)),
-            None => {}
-        }
-        for (i, row) in acc.iter().enumerate() {
-            for (j, v) in row.iter().enumerate() {
-                unsafe { _mm512_mask_storeu_ps(c.add(i * ldc + 16 * j), lane[j], *v) };
-            }
         }
     }
 }

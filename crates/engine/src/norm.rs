@@ -2,8 +2,8 @@
 //! optional affine, and the DiT `modulate(LN(x), shift, scale) = LN(x) (1 + scale) + shift` in the
 //! same pass.
 //!
-//! Each runs its body compiled for AVX-512 where the CPU has it (the crate is built for the
-//! baseline x86-64, where these loops get 4-lane SSE), and sums in a tree over 16 lanes (a
+//! Each runs its body compiled for AVX-512, or else AVX2, where the CPU has it (the crate is
+//! built for the baseline x86-64, where these loops get 4-lane SSE), and sums in a tree over 16 lanes (a
 //! plain sum of the lanes is a chain LLVM may not reassociate).
 
 /// Mean and biased variance of a row, summed in 16 independent lanes so it vectorises.
@@ -35,23 +35,33 @@ fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     acc[0] + rest.iter().map(|v| f(*v)).sum::<f32>()
 }
 
-/// Defines `pub fn $name` running `$body` through an AVX-512 build of it when the CPU has one.
+/// Defines `pub fn $name` running `$body` through an AVX-512 build of it, or an AVX2 one, when
+/// the CPU has one.
 macro_rules! dispatched {
     ($(#[$doc:meta])* $name:ident, $wide:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
         $(#[$doc])*
         pub fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if crate::cpu::wide() {
-                // SAFETY: the CPU has the features `$wide` is compiled for.
-                unsafe { $wide($($arg),*) };
-                return;
+            {
+                #[target_feature(enable = "avx512f,avx512vl,fma")]
+                fn $wide($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                fn narrow($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                if crate::cpu::wide() {
+                    // SAFETY: the CPU has the features `$wide` is compiled for.
+                    unsafe { $wide($($arg),*) };
+                    return;
+                }
+                if crate::cpu::avx2() {
+                    // SAFETY: the CPU has AVX2 and FMA.
+                    unsafe { narrow($($arg),*) };
+                    return;
+                }
             }
-            $body($($arg),*)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f,avx512vl,fma")]
-        fn $wide($($arg: $ty),*) {
             $body($($arg),*)
         }
     };
