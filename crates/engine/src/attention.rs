@@ -351,7 +351,8 @@ mod tests {
 
     #[test]
     fn one_query_matches_a_naive_softmax_for_vector_and_odd_head_widths() {
-        // 32 and 64 take the 16-lane path on AVX-512 machines, 24 and 8 the portable body.
+        // 32 and 64 take the 16-lane path on AVX-512 machines, 24 and 8 the portable body (built
+        // for the CPU's level).
         for (heads, hd) in [(6, 32), (16, 64), (3, 24), (5, 8)] {
             for n in [1, 2, 6, 7, MAX_KEYS] {
                 let w = heads * hd;

@@ -6,7 +6,8 @@
 //! Rust. Every AVX-512 body is compiled with a subset of [`WIDE_FEATURES`] and every AVX2 body
 //! with a subset of [`AVX2_FEATURES`] (a test reads every `target_feature` of the crate's
 //! sources to hold that), so the one check below covers all of them: a CPU with AVX-512F but
-//! without VL (or DQ) runs the AVX2 bodies, never a body built for an instruction it lacks.
+//! without VL (or DQ) runs the AVX2 bodies (or the portable ones without AVX2 and FMA), never a
+//! body built for an instruction it lacks.
 //! `FASTLEWM_ISA=portable` or `avx2` forces a narrower level (CI runs the engine's equivalence
 //! tests at each level the machine has); `auto` or no value picks the widest the CPU has; a
 //! level the CPU lacks, or any other value, stops the process with a one-line message rather

@@ -249,19 +249,22 @@ pub(crate) mod wide {
 }
 
 /// The slice versions in AVX2 and FMA, 8 lanes: the formulas of `wide`, with the reciprocal
-/// from `vrcpps` (relative error 1.5 * 2^-12) and one Newton step (~5e-7), and `2^n` built in
-/// the exponent bits as the scalar [`super::exp`] does (AVX2 has no `vscalefps`). Used by the
-/// 256-bit product kernel's stores and the slice passes on CPUs without AVX-512.
+/// from `vrcpps` (relative error 1.5 * 2^-12) refined twice, and `2^n` built in the exponent
+/// bits as the scalar [`super::exp`] does (AVX2 has no `vscalefps`). Used by the 256-bit product
+/// kernel's stores and the slice passes at the AVX2 level (`crate::cpu`).
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod narrow {
     use std::arch::x86_64::*;
 
-    /// 1 / d: `vrcpps` and one Newton step.
+    /// 1 / d: `vrcpps` and two Newton steps (one leaves ~2e-7, which with erf's own error
+    /// came close to GELU's bound; `vrcpps` differs between vendors).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn recip(d: __m256) -> __m256 {
+        let one = _mm256_set1_ps(1.0);
         let t = _mm256_rcp_ps(d);
-        _mm256_fmadd_ps(t, _mm256_fnmadd_ps(d, t, _mm256_set1_ps(1.0)), t)
+        let t = _mm256_fmadd_ps(t, _mm256_fnmadd_ps(d, t, one), t);
+        _mm256_fmadd_ps(t, _mm256_fnmadd_ps(d, t, one), t)
     }
 
     /// e^x as [`super::exp`], clamped to [-87, 88] so that 2^n stays a normal number.

@@ -110,15 +110,21 @@ unsafe fn tile<const R: usize>(
 ) {
     let full = live == SW;
     let mask = masks(live);
+    // Registers holding live columns: the second half is skipped when `live <= 8` (its mask
+    // is empty, and a masked store is slow on Zen).
+    let halves = live.div_ceil(8);
     // SAFETY (all blocks below): the pointer ranges are those the contract names; with
-    // `full` false only the masked lanes are loaded or stored.
+    // `full` false only the masked lanes are loaded or stored, and the addresses of a masked
+    // half are formed with `wrapping_add` since they may lie past the buffer's end.
     macro_rules! load {
         ($p:expr, $j:expr) => {
             unsafe {
                 if full {
                     _mm256_loadu_ps($p.add(8 * $j))
+                } else if $j < halves {
+                    _mm256_maskload_ps($p.wrapping_add(8 * $j), mask[$j])
                 } else {
-                    _mm256_maskload_ps($p.add(8 * $j), mask[$j])
+                    _mm256_setzero_ps()
                 }
             }
         };
@@ -172,10 +178,10 @@ unsafe fn tile<const R: usize>(
         None => {}
     }
     for (i, row) in acc.iter().enumerate() {
-        for (j, v) in row.iter().enumerate() {
+        for (j, v) in row.iter().enumerate().take(halves) {
             // SAFETY: row i of c exists; masked lanes only when not full.
             unsafe {
-                let p = c.add(i * ldc + 8 * j);
+                let p = c.wrapping_add(i * ldc + 8 * j);
                 if full {
                     _mm256_storeu_ps(p, *v)
                 } else {

@@ -89,16 +89,17 @@ unsafe fn tile<const R: usize>(
     let lane: [u16; NV] = std::array::from_fn(|j| (mask >> (16 * j)) as u16);
     let mut acc = [[_mm512_setzero_ps(); NV]; R];
     // SAFETY (all blocks below): the pointer ranges are those the contract names; masked
-    // loads and stores touch only the columns in `mask`.
+    // loads and stores touch only the columns in `mask` (a fully masked register's address may
+    // lie past the buffer: `wrapping_add`).
     match init {
         Some(bias) => unsafe {
-            let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(lane[j], bias.add(16 * j)));
+            let bv: [__m512; NV] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(lane[j], bias.wrapping_add(16 * j)));
             acc.iter_mut().for_each(|row| *row = bv);
         },
         None => unsafe {
             for (i, row) in acc.iter_mut().enumerate() {
                 for (j, v) in row.iter_mut().enumerate() {
-                    *v = _mm512_maskz_loadu_ps(lane[j], c.add(i * ldc + 16 * j));
+                    *v = _mm512_maskz_loadu_ps(lane[j], c.wrapping_add(i * ldc + 16 * j));
                 }
             }
         },
@@ -145,7 +146,7 @@ unsafe fn tile<const R: usize>(
     }
     for (i, row) in acc.iter().enumerate() {
         for (j, v) in row.iter().enumerate() {
-            unsafe { _mm512_mask_storeu_ps(c.add(i * ldc + 16 * j), lane[j], *v) };
+            unsafe { _mm512_mask_storeu_ps(c.wrapping_add(i * ldc + 16 * j), lane[j], *v) };
         }
     }
 }
