@@ -83,7 +83,10 @@ fn bench_plan_times_every_engine_and_precision_and_writes_json() {
     assert!(stdout.contains("measured fp32 peak"), "{stdout}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(v["peak_gflops"].as_f64().unwrap() > 0.0, "{v}");
-    assert!(["avx512", "portable"].contains(&v["isa"].as_str().unwrap()), "{v}");
+    assert!(
+        ["avx512", "avx2", "portable"].contains(&v["isa"].as_str().unwrap()),
+        "{v}"
+    );
     let results = v["results"].as_array().unwrap();
     // Two models on two engines; LeWM needs one call per block, Fast-LeWM one in all.
     assert_eq!(results.len(), 4, "{v}");
