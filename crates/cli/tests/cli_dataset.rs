@@ -96,12 +96,11 @@ fn force_replaces_only_fastlewm_outputs_and_outputs_stay_outside_inputs() {
     assert_eq!(collect(empty.to_str().unwrap()).0, 0);
 
     let meta = std::fs::read(ds.join("meta.json")).unwrap();
-    for args in [
-        vec!["eval", "--run", "r", "--data", ds_s, "--out", "X/meta.json"],
-        vec!["openloop", "--run", "r", "--data", ds_s, "--out", "X/ol"],
-    ] {
-        let args: Vec<String> = args.iter().map(|a| a.replace('X', ds_s)).collect();
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    // The outputs are named inside the dataset (a temporary directory's random name may hold
+    // any letter, so they are joined, not substituted into a template).
+    let (inside_meta, inside_ol) = (ds.join("meta.json"), ds.join("ol"));
+    for (command, out) in [("eval", &inside_meta), ("openloop", &inside_ol)] {
+        let args = [command, "--run", "r", "--data", ds_s, "--out", out.to_str().unwrap()];
         let (code, _, err) = fastlewm(&args);
         assert_eq!(code, 1, "{err}");
         assert!(err.contains("lies inside the input"), "{err}");
