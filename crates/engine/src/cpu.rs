@@ -44,15 +44,20 @@ impl Isa {
 /// The instruction set in use, decided on first call.
 pub fn isa() -> Isa {
     static ISA: OnceLock<Isa> = OnceLock::new();
-    *ISA.get_or_init(
-        || match choice(std::env::var("FASTLEWM_ISA").ok().as_deref()).and_then(available) {
-            Ok(isa) => isa,
-            Err(e) => {
-                eprintln!("error: {e}");
-                std::process::exit(2);
-            }
-        },
-    )
+    *ISA.get_or_init(|| match requested() {
+        Ok(isa) => isa,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    })
+}
+
+/// The level `FASTLEWM_ISA` asks for (the CPU's widest without it), or why it cannot be had:
+/// what [`isa`] will use, for callers that must report the error instead of exiting (the
+/// Python module).
+pub fn requested() -> Result<Isa, String> {
+    choice(std::env::var("FASTLEWM_ISA").ok().as_deref()).and_then(available)
 }
 
 /// What a `FASTLEWM_ISA` value asks for: a forced ISA, the CPU's widest (None), or an error.

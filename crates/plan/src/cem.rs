@@ -80,6 +80,19 @@ pub fn solve_keeping_std(
     cfg: &CemConfig,
     block_dim: usize,
     seed: u64,
+    cost: impl FnMut(&[f32], usize) -> Vec<f32>,
+) -> (Solution, Vec<f32>) {
+    solve_from_mean(cfg, block_dim, seed, vec![0f32; cfg.horizon * block_dim], cost)
+}
+
+/// [`solve_keeping_std`] from the initial mean `mean` (`[horizon, block_dim]`) instead of 0:
+/// stable-worldmodel's CEM starts there when its caller passes `init_action` (LeWM's protocol
+/// never does, executing the whole plan).
+pub fn solve_from_mean(
+    cfg: &CemConfig,
+    block_dim: usize,
+    seed: u64,
+    mut mean: Vec<f32>,
     mut cost: impl FnMut(&[f32], usize) -> Vec<f32>,
 ) -> (Solution, Vec<f32>) {
     assert!(
@@ -87,8 +100,8 @@ pub fn solve_keeping_std(
         "invalid CEM budget"
     );
     let dim = cfg.horizon * block_dim;
+    assert_eq!(mean.len(), dim, "initial mean of the wrong length");
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut mean = vec![0f32; dim];
     let mut std = vec![cfg.init_std; dim];
     let mut cands = vec![0f32; cfg.samples * dim];
     let mut best_cost = Vec::with_capacity(cfg.iterations);
@@ -258,5 +271,26 @@ mod tests {
         assert_eq!(m, vec![3.0, 20.0]);
         assert_eq!(s, vec![2.0, 300f32.sqrt()]); // unbiased: var = (4+0+4)/2, (100+100+400)/2
         assert_eq!(lowest(&[3.0, f32::NAN, 1.0, 2.0, 1.0], 3), vec![2, 4, 3]);
+    }
+
+    #[test]
+    fn a_given_initial_mean_is_the_first_candidate() {
+        let cfg = CemConfig {
+            samples: 8,
+            iterations: 1,
+            elites: 2,
+            horizon: 2,
+            init_std: 1.0,
+        };
+        let init = vec![0.5, -1.0, 2.0, 0.25];
+        let mut first = Vec::new();
+        let (r, _) = solve_from_mean(&cfg, 2, 3, init.clone(), |c, n| {
+            first = c[..4].to_vec();
+            (0..n).map(|i| i as f32).collect()
+        });
+        assert_eq!(first, init);
+        // From the zero mean the same seed samples other candidates 1..: the mean moved them.
+        let zero = solve(&cfg, 2, 3, |_, n| (0..n).map(|i| i as f32).collect());
+        assert_ne!(r.plan, zero.plan);
     }
 }
