@@ -50,3 +50,22 @@ def run_dir(workdir, dataset_dir) -> pathlib.Path:
 @pytest.fixture(scope="session")
 def lewm_run_dir(workdir, dataset_dir) -> pathlib.Path:
     return _train(workdir, dataset_dir, "lewm")
+
+
+def need(module: str):
+    """Imports an optional package: skipped where it is not installed, but a failure under
+    CI (``CI=true``, set by .ci/run, which installs it), so a missing tool never passes."""
+    if os.environ.get("CI") == "true":
+        return __import__(module)
+    return pytest.importorskip(module)
+
+
+@pytest.fixture(scope="session")
+def imported_lewm_run(workdir, lewm_run_dir, dataset_dir) -> pathlib.Path:
+    """The LeWM run exported to LeWM's own checkpoint format (weights.pt) and imported back:
+    a run as `import-lewm` makes them from LeWM's released checkpoints."""
+    exported, out = workdir / "lewm-export", workdir / "run-imported-lewm"
+    cli("export-lewm", str(lewm_run_dir), "--out", str(exported))
+    cli("import-lewm", "--weights", str(exported / "weights.pt"), "--config", str(exported / "config.json"),
+        "--data", str(dataset_dir), "--out", str(out))
+    return out

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import fastlewm
+from conftest import need
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_get_cost_equals_the_rust_planners_costs(model):
 
 
 def test_get_cost_speaks_torch_when_given_torch(model):
-    torch = pytest.importorskip("torch")
+    torch = need("torch")
     f = torch.from_numpy(frames(2, seed=11))
     info = {"pixels": f[:1, None, None].expand(1, 3, 1, 64, 64, 3), "goal": f[1:, None, None].expand(1, 3, 1, 64, 64, 3)}
     cands = torch.zeros(1, 3, 5, model.block_dim)

@@ -78,6 +78,30 @@ class Dataset:
         """The episode-level (train, validation) split ``fastlewm train`` makes."""
         return self._core.split(val_fraction, seed)
 
+    # -- stable-worldmodel's dataset protocol (World.evaluate(dataset=...)) ----------------
+    @property
+    def column_names(self) -> list[str]:
+        """The per-row columns, as stable-worldmodel's datasets name them."""
+        return [n for n in self.columns if n not in ("ep_offset", "ep_len")]
+
+    def load_chunk(self, episodes: Sequence[int], starts: Sequence[int], ends: Sequence[int]) -> list[dict]:
+        """Rows ``starts[i]:ends[i]`` (steps within episode ``episodes[i]``) of every column,
+        as stable-worldmodel's ``load_chunk`` gives them: torch tensors, pixels channels-first
+        ``(T, 3, S, S)``. This lets ``World.evaluate(dataset=ds, ...)`` draw its starts and
+        goals from our datasets."""
+        import torch
+
+        out = []
+        for e, a, b in zip(episodes, starts, ends):
+            start, stop = self._core.episode_rows(int(e))
+            if not (0 <= int(a) < int(b) <= stop - start):
+                raise ValueError(f"steps {a}:{b} of episode {e}, which has {stop - start} rows")
+            rows = slice(start + int(a), start + int(b))
+            chunk = {n: torch.from_numpy(np.array(self.columns[n][rows])) for n in self.column_names}
+            chunk["pixels"] = chunk["pixels"].permute(0, 3, 1, 2)
+            out.append(chunk)
+        return out
+
     def clips(
         self, num_steps: int, batch_size: int, *, seed: int = 0, frameskip: int = 5, episodes: Sequence[int] | None = None
     ) -> "_fastlewm.Clips":

@@ -176,6 +176,11 @@ class WorldModel:
         a = b.reshape(*b.shape[:-2], b.shape[-2] * self.frameskip, self.action_dim)
         return a * self.action_std + self.action_mean
 
+    def action_scaler(self) -> "ActionScaler":
+        """The run's action normaliser with stable-worldmodel's ``Transformable`` methods, for
+        ``WorldModelPolicy(process={"action": model.action_scaler()})``."""
+        return ActionScaler(self.action_mean, self.action_std)
+
     # -- stable-worldmodel's Costable protocol -------------------------------------------
     def get_cost(self, info_dict: dict, action_candidates: Any) -> Any:
         """Costs ``(B, S)`` of action candidates ``(B, S, H, block_dim)`` (z-scored), with
@@ -211,3 +216,18 @@ class WorldModel:
         if e.shape != (batch, self.latent_dim):
             raise ValueError(f"info_dict['{key}'] has shape {e.shape}: expected ({batch}, {self.latent_dim})")
         return e
+
+
+class ActionScaler:
+    """Z-scoring of primitive actions with fixed statistics: ``transform`` and
+    ``inverse_transform`` as sklearn's ``StandardScaler`` (stable-worldmodel's action process)."""
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray):
+        self.mean = np.asarray(mean, np.float32)
+        self.std = np.asarray(std, np.float32)
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        return ((np.asarray(x, np.float32) - self.mean) / self.std).astype(np.float32)
+
+    def inverse_transform(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, np.float32) * self.std + self.mean).astype(np.float32)
