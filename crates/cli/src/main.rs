@@ -41,6 +41,8 @@ enum Command {
     Train(commands::train::Args),
     /// Plan with a trained run on a dataset's start/goal pairs (LeWM's protocol).
     Eval(commands::eval::Args),
+    /// Join the JSON reports of `eval --shard K/N` into the unsharded evaluation's report.
+    Merge(commands::merge::Args),
     /// Open-loop latent error vs horizon for one or more runs (JSON, CSV, PNG, SVG).
     Openloop(commands::openloop::Args),
     /// Linear and MLP probes of the frozen encoder for physical properties (PushT, ...).
@@ -70,6 +72,7 @@ fn main() {
         Command::Bench(c) => fastlewm_bench::run(c),
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Merge(a) => commands::merge::run(a),
         Command::Openloop(a) => commands::openloop::run(a),
         Command::Probe(a) => commands::probe::run(a),
         Command::Decode(a) => commands::decode::run(a),

@@ -12,6 +12,7 @@ use crate::mpc::{Goal, PlanTiming, Planner, run_episode};
 use fastlewm_infer::PlanningModel;
 
 use crate::PlanError;
+use crate::shard::Shard;
 
 /// Protocol settings; the defaults are LeWM's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -23,6 +24,10 @@ pub struct EvalConfig {
     pub budget: usize,
     /// Seed of CEM's sampling (episode i uses `plan_seed + 1000 i + replan`).
     pub plan_seed: u64,
+    /// Only this shard's episodes (`eval --shard K/N`; crate::shard), each with the seeds it has
+    /// in the whole protocol.
+    #[serde(default)]
+    pub shard: Option<Shard>,
 }
 
 impl Default for EvalConfig {
@@ -32,6 +37,7 @@ impl Default for EvalConfig {
             seed: 42,
             budget: 50,
             plan_seed: 0,
+            shard: None,
         }
     }
 }
@@ -39,6 +45,9 @@ impl Default for EvalConfig {
 /// One evaluated start/goal pair.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeRecord {
+    /// Index in the protocol's pairs (what seeds the episode's planning and baselines).
+    #[serde(default)]
+    pub episode: usize,
     pub start_row: usize,
     pub goal_row: usize,
     pub success: bool,
@@ -87,6 +96,15 @@ pub struct EvalReport {
     /// Blocks per self-consistency hop (read only when beta is not 0).
     #[serde(default)]
     pub consistency_blocks: Vec<usize>,
+    /// Seed of the start-row draw.
+    #[serde(default)]
+    pub seed: u64,
+    /// Episodes of the whole protocol; `episodes` of a shard's report is its own share.
+    #[serde(default)]
+    pub protocol_episodes: usize,
+    /// The shard this report covers (`None`: every episode).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
     pub episodes: usize,
     pub successes: usize,
     pub success_rate: f64,
@@ -94,6 +112,42 @@ pub struct EvalReport {
     pub random_success_rate: f64,
     pub timing: TimingReport,
     pub per_episode: Vec<EpisodeRecord>,
+}
+
+impl TimingReport {
+    /// The report of `plans` plans that took `dynamics_s` and `cem_s` in all and evaluated
+    /// `candidates` candidate plans.
+    pub fn from_totals(
+        dynamics_s: f64,
+        cem_s: f64,
+        plans: usize,
+        model_calls_per_candidate: usize,
+        candidates: f64,
+    ) -> Self {
+        let per = plans.max(1) as f64;
+        TimingReport {
+            dynamics_s,
+            cem_s,
+            plans,
+            dynamics_per_plan_s: dynamics_s / per,
+            cem_per_plan_s: cem_s / per,
+            model_calls_per_candidate,
+            candidates_per_plan: candidates / per,
+        }
+    }
+}
+
+/// `(successes, success rate, do-nothing rate, random rate)` of evaluated episodes.
+pub fn rates(records: &[EpisodeRecord]) -> (usize, f64, f64, f64) {
+    let n = records.len().max(1) as f64;
+    let count = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count();
+    let successes = count(|r| r.success);
+    (
+        successes,
+        successes as f64 / n,
+        count(|r| r.noop_success) as f64 / n,
+        count(|r| r.random_success) as f64 / n,
+    )
 }
 
 fn default_planner() -> String {
@@ -167,10 +221,22 @@ pub fn evaluate(
         )));
     }
     let pairs = eval_pairs(ds, cfg.episodes, cfg.seed)?;
+    if let Some(shard) = cfg.shard
+        && !(0..pairs.len()).any(|i| shard.holds(i))
+    {
+        return Err(PlanError::Unsupported(format!(
+            "shard {shard} of {} episodes holds none: use at most {} shards",
+            pairs.len(),
+            pairs.len()
+        )));
+    }
     let mut env = make_env(&ds.meta.env)?;
     let mut timing = PlanTiming::default();
     let mut records = Vec::with_capacity(pairs.len());
     for (i, &pair) in pairs.iter().enumerate() {
+        if cfg.shard.is_some_and(|s| !s.holds(i)) {
+            continue;
+        }
         prepare(env.as_mut(), ds, pair)?;
         let goal_frame = ds.frame(pair.goal);
         let goal_state = ds.state(pair.goal);
@@ -189,6 +255,7 @@ pub fn evaluate(
         timing.add(&out.timing);
         let (noop, random) = baselines(ds, pair, cfg.budget, cfg.plan_seed ^ (0xba5e_0000 + i as u64))?;
         records.push(EpisodeRecord {
+            episode: i,
             start_row: pair.start,
             goal_row: pair.goal,
             success: out.success,
@@ -198,12 +265,11 @@ pub fn evaluate(
         });
         let successes = records.iter().filter(|r| r.success).count();
         let last_plan = out.timing.total.as_secs_f64() / out.timing.plans.max(1) as f64;
-        progress(i + 1, successes, last_plan);
+        progress(records.len(), successes, last_plan);
     }
     let n = records.len();
     let names = model.names();
-    let rate = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count() as f64 / n as f64;
-    let plans = timing.plans.max(1) as f64;
+    let (successes, success_rate, noop_success_rate, random_success_rate) = rates(&records);
     Ok(EvalReport {
         env: ds.meta.env.clone(),
         model: names.0.to_string(),
@@ -215,20 +281,21 @@ pub fn evaluate(
         device: String::new(),
         beta: planner.beta,
         consistency_blocks: planner.hops.clone(),
+        seed: cfg.seed,
+        protocol_episodes: pairs.len(),
+        shard: cfg.shard,
         episodes: n,
-        successes: records.iter().filter(|r| r.success).count(),
-        success_rate: rate(|r| r.success),
-        noop_success_rate: rate(|r| r.noop_success),
-        random_success_rate: rate(|r| r.random_success),
-        timing: TimingReport {
-            dynamics_s: timing.dynamics.as_secs_f64(),
-            cem_s: timing.total.as_secs_f64(),
-            plans: timing.plans,
-            dynamics_per_plan_s: timing.dynamics.as_secs_f64() / plans,
-            cem_per_plan_s: timing.total.as_secs_f64() / plans,
-            model_calls_per_candidate: model.model_calls_per_candidate(planner.horizon()),
-            candidates_per_plan: timing.candidates as f64 / plans,
-        },
+        successes,
+        success_rate,
+        noop_success_rate,
+        random_success_rate,
+        timing: TimingReport::from_totals(
+            timing.dynamics.as_secs_f64(),
+            timing.total.as_secs_f64(),
+            timing.plans,
+            model.model_calls_per_candidate(planner.horizon()),
+            timing.candidates as f64,
+        ),
         per_episode: records,
     })
 }

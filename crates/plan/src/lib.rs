@@ -11,6 +11,7 @@ pub mod icem;
 pub mod mpc;
 pub mod mppi;
 pub mod optimiser;
+pub mod shard;
 #[cfg(test)]
 mod testing;
 
@@ -22,3 +23,4 @@ pub use icem::IcemConfig;
 pub use mpc::{PlanTiming, Planner};
 pub use mppi::MppiConfig;
 pub use optimiser::{Cost, Optimiser, Problem, Solution};
+pub use shard::{Shard, merge};

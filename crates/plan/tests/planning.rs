@@ -119,3 +119,77 @@ fn self_consistency_is_zero_for_a_consistent_model_and_positive_otherwise() {
     let e = plan_costs(&mut drifting, &z0, &goal, &cands, 3, 5, 1.0, &[2, 2], &mut t).unwrap_err();
     assert!(e.to_string().contains("adding up to the horizon's 5 blocks"), "{e}");
 }
+
+#[test]
+fn shards_merge_into_the_unsharded_evaluation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = dataset(tmp.path());
+    let stats = ds.action_stats().unwrap();
+    let cem = CemConfig {
+        samples: 30,
+        iterations: 3,
+        elites: 5,
+        ..Default::default()
+    };
+    let planner = Planner::cem(cem, 0.0, 5, stats.clone());
+    let run = |shard: Option<Shard>| {
+        let mut model = exact_two_room::ExactTwoRoom::new(stats.clone(), 64);
+        let cfg = EvalConfig {
+            episodes: 7,
+            shard,
+            ..Default::default()
+        };
+        evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, |_, _, _| {}).unwrap()
+    };
+    let whole = run(None);
+    let shards: Vec<EvalReport> = (1..=3).map(|k| run(Some(Shard { index: k, count: 3 }))).collect();
+    assert_eq!(shards.iter().map(|r| r.episodes).collect::<Vec<_>>(), vec![3, 2, 2]);
+    assert!(shards[1].per_episode.iter().all(|e| e.episode % 3 == 1));
+    let names: Vec<String> = (1..=3).map(|k| format!("shard{k}.json")).collect();
+    // Any order of the files merges to the same report.
+    let reversed: Vec<EvalReport> = shards.iter().rev().cloned().collect();
+    let rev_names: Vec<String> = names.iter().rev().cloned().collect();
+    for (reports, names) in [(&shards, &names), (&reversed, &rev_names)] {
+        let merged = merge(reports, names).unwrap();
+        assert_eq!(
+            serde_json::to_value(&merged.per_episode).unwrap(),
+            serde_json::to_value(&whole.per_episode).unwrap()
+        );
+        assert_eq!(
+            (merged.episodes, merged.successes, merged.shard),
+            (7, whole.successes, None)
+        );
+        assert_eq!(merged.success_rate, whole.success_rate);
+        assert_eq!(merged.noop_success_rate, whole.noop_success_rate);
+        assert_eq!(merged.timing.plans, whole.timing.plans);
+    }
+    let err = merge(&shards[..2], &names[..2]).unwrap_err();
+    assert_eq!(err, "shard 3/3 is missing");
+    let dup = vec![shards[0].clone(), shards[0].clone(), shards[2].clone()];
+    assert!(
+        merge(&dup, &names)
+            .unwrap_err()
+            .contains("shard2.json: shard 1/3 is also shard1.json")
+    );
+    let mut other = shards[2].clone();
+    other.seed = 43;
+    let mixed = vec![shards[0].clone(), shards[1].clone(), other];
+    assert!(merge(&mixed, &names).unwrap_err().contains("another evaluation"));
+    assert!(
+        merge(std::slice::from_ref(&whole), &names[..1])
+            .unwrap_err()
+            .contains("not a shard's report")
+    );
+    let empty = EvalConfig {
+        episodes: 2,
+        shard: Some(Shard { index: 3, count: 3 }),
+        ..Default::default()
+    };
+    let mut model = exact_two_room::ExactTwoRoom::new(stats, 64);
+    let e = evaluate(&mut model, &planner, &ds, &empty, &mut |_, _, _| {}, |_, _, _| {}).unwrap_err();
+    assert!(e.to_string().contains("holds none"), "{e}");
+    assert_eq!("2/4".parse::<Shard>().unwrap(), Shard { index: 2, count: 4 });
+    for bad in ["0/4", "5/4", "2", "a/b", "1/0"] {
+        assert!(bad.parse::<Shard>().is_err(), "{bad}");
+    }
+}

@@ -39,6 +39,11 @@ pub struct Args {
     pub planner: PlannerArgs,
     #[command(flatten)]
     pub engine: EngineChoice,
+    /// Evaluate only shard K of N (1-based) of the protocol's episodes: episode i when
+    /// i % N == K - 1, with the seeds it has in the whole run; `fastlewm merge` joins the
+    /// shards' JSON reports into the unsharded one (docs/commands.md).
+    #[arg(long)]
+    pub shard: Option<fastlewm_plan::Shard>,
     /// Where to write the JSON report.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -65,6 +70,7 @@ impl Args {
             budget: 50,
             planner: PlannerArgs::cem(samples, iterations, elites),
             engine,
+            shard: None,
             out: None,
         }
     }
@@ -92,6 +98,7 @@ fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) ->
         seed,
         budget: a.budget,
         plan_seed: 0,
+        shard: a.shard,
     };
     let names = run.model.names();
     let pb = bar(a.episodes as u64, "episodes");

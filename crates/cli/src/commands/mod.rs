@@ -4,6 +4,7 @@ pub mod decode;
 pub mod demo;
 pub mod eval;
 pub mod interop;
+pub mod merge;
 pub mod model_info;
 pub mod openloop;
 pub mod planner_args;
