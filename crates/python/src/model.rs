@@ -14,7 +14,7 @@ use fastlewm_infer::PlanningModel;
 use fastlewm_model::{DeviceChoice, WorldModel};
 use fastlewm_plan::cem::{CemConfig, solve_from_mean};
 use fastlewm_plan::cost::{DynamicsTimer, check_hops, default_hops, plan_costs};
-use fastlewm_plan::{Optimiser, PlanError};
+use fastlewm_plan::{IcemConfig, MppiConfig, Optimiser, PlanError, Problem};
 use fastlewm_train::{RunConfig, RunDir, cpu_device};
 
 use crate::errors::{core_error, infer_error, require_dir, value_error};
@@ -305,6 +305,87 @@ impl Model {
         Ok(out)
     }
 
+    /// Any of the planner's optimisers (`cem`, `icem`, `mppi`; docs/planners.md) from latent
+    /// `z0` toward `goal`, settings given as JSON over the optimiser's defaults (e.g.
+    /// `{"samples": 300, "iterations": 10}`); `warm` (`[horizon, block_dim]`) is the warm start
+    /// the optimisers that use one start from. Returns a dict with the plan, each iteration's
+    /// best cost, the candidates evaluated and the dynamics and solve times.
+    #[pyo3(signature = (planner, settings, z0, goal, *, seed=0, beta=0.0, hops=None, warm=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn optimise<'py>(
+        &mut self,
+        py: Python<'py>,
+        planner: &str,
+        settings: Option<&str>,
+        z0: PyReadonlyArrayDyn<'py, f32>,
+        goal: PyReadonlyArrayDyn<'py, f32>,
+        seed: u64,
+        beta: f32,
+        hops: Option<Vec<usize>>,
+        warm: Option<PyReadonlyArrayDyn<'py, f32>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let optimiser = optimiser_from(planner, settings.unwrap_or("{}"))?;
+        optimiser.check().map_err(value_error)?;
+        let horizon = optimiser.horizon();
+        let (z0, goal) = (self.latent(&z0, "z0")?, self.latent(&goal, "goal")?);
+        let bd = self.inner.block_dim();
+        let action_dim = self.run.action_dim;
+        let hops = hops_for(self.inner.as_ref(), beta, hops, horizon)?;
+        let warm = match &warm {
+            None => None,
+            Some(w) => {
+                let v = contiguous(w, "warm")?;
+                if v.len() != horizon * bd || !v.iter().all(|x| x.is_finite()) {
+                    return Err(value_error(format!(
+                        "warm of shape {:?}: expected [{horizon}, {bd}] finite values",
+                        w.shape()
+                    )));
+                }
+                Some(v.to_vec())
+            }
+        };
+        let run = self.detached(py, move |m| {
+            let t0 = Instant::now();
+            let mut timer = DynamicsTimer::default();
+            let mut failure: Option<PlanError> = None;
+            let mut candidates = 0usize;
+            let problem = Problem {
+                block_dim: bd,
+                action_dim,
+                seed,
+                warm: warm.as_deref(),
+            };
+            let mut cost = |c: &[f32], n: usize| {
+                candidates += n;
+                plan_costs(m, &z0, &goal, c, n, horizon, beta, &hops, &mut timer).unwrap_or_else(|e| {
+                    failure.get_or_insert(e);
+                    vec![f32::INFINITY; n]
+                })
+            };
+            let solution = optimiser.solve(&problem, &mut cost);
+            match failure {
+                Some(e) => Err(e),
+                None => Ok((
+                    solution,
+                    candidates,
+                    timer.total.as_secs_f64(),
+                    t0.elapsed().as_secs_f64(),
+                )),
+            }
+        });
+        let (solution, candidates, dynamics_s, total_s) = run.map_err(plan_error)?;
+        let out = PyDict::new(py);
+        out.set_item(
+            "plan",
+            PyArray1::from_vec(py, solution.plan).reshape(vec![horizon, bd])?,
+        )?;
+        out.set_item("best_cost", PyArray1::from_vec(py, solution.best_cost))?;
+        out.set_item("candidates", candidates)?;
+        out.set_item("dynamics_s", dynamics_s)?;
+        out.set_item("total_s", total_s)?;
+        Ok(out)
+    }
+
     /// `(model, variant)`, e.g. `("fast-lewm", "full")`.
     #[getter]
     fn names(&self) -> (&'static str, &'static str) {
@@ -365,6 +446,45 @@ impl Model {
     fn action_std<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
         PyArray1::from_vec(py, self.run.action_stats.std.clone())
     }
+}
+
+/// A sampling optimiser by name with its defaults overlaid by the JSON object `settings`
+/// (an unknown or mistyped setting is a `ValueError` naming it).
+fn optimiser_from(planner: &str, settings: &str) -> PyResult<Box<dyn Optimiser>> {
+    fn overlay<T: serde::Serialize + serde::de::DeserializeOwned>(
+        base: T,
+        planner: &str,
+        settings: &str,
+    ) -> PyResult<T> {
+        let given: serde_json::Value =
+            serde_json::from_str(settings).map_err(|e| value_error(format!("{planner} settings: {e}")))?;
+        let serde_json::Value::Object(given) = given else {
+            return Err(value_error(format!("{planner} settings must be a JSON object")));
+        };
+        let mut merged = serde_json::to_value(base).map_err(core_error)?;
+        let fields = merged.as_object_mut().expect("a settings struct is an object");
+        for (k, v) in given {
+            if !fields.contains_key(&k) {
+                let known: Vec<&str> = fields.keys().map(String::as_str).collect();
+                return Err(value_error(format!(
+                    "'{k}' is not a setting of the {planner} planner (its settings: {})",
+                    known.join(", ")
+                )));
+            }
+            fields.insert(k, v);
+        }
+        serde_json::from_value(merged).map_err(|e| value_error(format!("{planner} settings: {e}")))
+    }
+    Ok(match planner {
+        "cem" => Box::new(overlay(CemConfig::default(), planner, settings)?),
+        "icem" => Box::new(overlay(IcemConfig::default(), planner, settings)?),
+        "mppi" => Box::new(overlay(MppiConfig::default(), planner, settings)?),
+        other => {
+            return Err(value_error(format!(
+                "unknown planner '{other}' (known here: cem, icem, mppi; gradient planning needs a model with a backward pass, which the Python API does not load)"
+            )));
+        }
+    })
 }
 
 /// A planner error: settings and shapes are `ValueError`, the rest `FastlewmError`.

@@ -107,3 +107,28 @@ def test_swm_world_plans_with_our_solver_on_an_imported_lewm(imported_lewm_run, 
     result = world.evaluate(dataset=ds, episodes_idx=episodes, start_steps=steps, goal_offset=25, eval_budget=50, callables=callables)
     assert 0.0 <= result["success_rate"] <= 100.0 and result["episode_successes"].shape == (4,)
     assert solver._solves >= 2  # 50 steps at 25 per plan: it replanned
+
+
+@pytest.mark.parametrize("solver_class,planner", [(fastlewm.ICEMSolver, "icem"), (fastlewm.MPPISolver, "mppi")])
+def test_the_other_optimisers_speak_the_same_protocol(model, dataset_dir, solver_class, planner):
+    ds = fastlewm.Dataset(dataset_dir)
+    info = info_for(ds, ds.eval_pairs(2, 42))
+    def make():
+        s = solver_class(model, num_samples=16, n_steps=2, topk=4)
+        s.configure(action_space=SimpleNamespace(shape=(2, 2)), n_envs=2, config=SimpleNamespace(horizon=5, action_block=5))
+        return s
+    out = make().solve(info)
+    assert out["actions"].shape == (2, 5, 10) and out["best_cost"].shape[0] == 2
+    np.testing.assert_array_equal(make().solve(info)["actions"], out["actions"])
+    z = model.encode(info["pixels"][:, 0])
+    g = model.encode(info["goal"][:, 0])
+    settings = {"samples": 16, "iterations": 2, "elites": 4}
+    import json
+    ref = model._core.optimise(planner, json.dumps(settings), z[0], g[0], seed=make().seed * 1_000_003)
+    np.testing.assert_array_equal(out["actions"][0], ref["plan"])
+    warm = make().solve(info, init_action=np.full((2, 2, 10), 0.5, np.float32))
+    assert not np.array_equal(warm["actions"], out["actions"])
+    with pytest.raises(ValueError, match="'bogus' is not a setting of the " + planner):
+        model._core.optimise(planner, '{"bogus": 1}', z[0], g[0])
+    with pytest.raises(ValueError, match="unknown planner 'grad'"):
+        model._core.optimise("grad", None, z[0], g[0])

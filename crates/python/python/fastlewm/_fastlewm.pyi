@@ -42,6 +42,18 @@ class Model:
         hops: Sequence[int] | None = None,
         init_mean: npt.NDArray[np.float32] | None = None,
     ) -> dict[str, Any]: ...
+    def optimise(
+        self,
+        planner: str,
+        settings: str | None,
+        z0: npt.NDArray[np.float32],
+        goal: npt.NDArray[np.float32],
+        *,
+        seed: int = 0,
+        beta: float = 0.0,
+        hops: Sequence[int] | None = None,
+        warm: npt.NDArray[np.float32] | None = None,
+    ) -> dict[str, Any]: ...
     def model_calls_per_candidate(self, blocks: int) -> int: ...
     names: tuple[str, str]
     env: str

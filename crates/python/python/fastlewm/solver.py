@@ -8,6 +8,7 @@ fastlewm world model, one call per environment with the GIL released.
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -146,3 +147,81 @@ class CEMSolver:
         if key not in info:
             raise KeyError(f"info_dict has no '{key}' frames to plan from")
         return self.model.encode(frames_uint8(current_frames(info[key]), self.model.image_size, key))
+
+
+class _OptimiserSolver(CEMSolver):
+    """SWM's solver protocol over one of the planner's other optimisers (crates/plan), the
+    whole solve in Rust. ``init_action`` is their warm start (iCEM and MPPI start their mean
+    there, as under ``eval --receding-horizon``)."""
+
+    planner = ""
+
+    def __init__(self, model: WorldModel, *, seed: int = DEFAULT_SEED, **settings: Any) -> None:
+        super().__init__(model, seed=seed)
+        #: The optimiser's settings by the names docs/planners.md gives them.
+        self.settings = {k: v for k, v in settings.items() if v is not None}
+
+    def solve(self, info_dict: dict, init_action: Any = None) -> dict:
+        torch_like = any(is_torch(v) for v in info_dict.values()) or is_torch(init_action)
+        z = self._encode(info_dict, "pixels")
+        g = self._encode(info_dict, "goal")
+        n = z.shape[0]
+        if g.shape[0] != n:
+            raise ValueError(f"info_dict holds {n} current frames but {g.shape[0]} goal frames")
+        h, bd = self._horizon, self._action_dim
+        settings = json.dumps({**self.settings, "horizon": h})
+        warm = None
+        if init_action is not None:
+            given = as_array(init_action, np.float32, "init_action")
+            if given.ndim != 3 or given.shape[0] != n or given.shape[1] > h or given.shape[2] != bd:
+                raise ValueError(f"init_action of shape {given.shape}: expected ({n}, k <= {h}, {bd})")
+            warm = np.zeros((n, h, bd), dtype=np.float32)
+            warm[:, : given.shape[1]] = given
+        actions = np.empty((n, h, bd), dtype=np.float32)
+        best = []
+        for i in range(n):
+            out = self.model._core.optimise(
+                self.planner,
+                settings,
+                z[i],
+                g[i],
+                seed=self._seed(i),
+                beta=self.model.beta,
+                hops=self.model.consistency_blocks,
+                warm=None if warm is None else warm[i],
+            )
+            actions[i] = out["plan"]
+            best.append(out["best_cost"])
+        self._solves += 1
+        return {
+            "actions": like(actions, torch_like),
+            "costs": [float(b[-1]) for b in best],
+            "mean": [like(actions.copy(), torch_like)],
+            "best_cost": np.stack(best),
+        }
+
+
+class ICEMSolver(_OptimiserSolver):
+    """iCEM (docs/planners.md): coloured noise, elites kept across iterations, a decaying
+    sample count and momentum, the defaults of ``eval --planner icem`` (300 samples, 10
+    iterations, 30 elites)."""
+
+    planner = "icem"
+
+    def __init__(self, model: WorldModel, num_samples: int = 300, n_steps: int = 10, topk: int = 30, var_scale: float = 1.0,
+                 noise_exponent: float = 2.0, keep_elites: float = 0.3, decay: float = 1.25, momentum: float = 0.1,
+                 seed: int = DEFAULT_SEED) -> None:
+        super().__init__(model, seed=seed, samples=num_samples, iterations=n_steps, elites=topk, init_std=var_scale,
+                         noise_exponent=noise_exponent, keep_elites=keep_elites, decay=decay, momentum=momentum)
+
+
+class MPPISolver(_OptimiserSolver):
+    """MPPI (docs/planners.md): the mean moved by exponentially weighted costs, the defaults of
+    ``eval --planner mppi`` (300 samples, 30 iterations, temperature 0.5, noise std 1)."""
+
+    planner = "mppi"
+
+    def __init__(self, model: WorldModel, num_samples: int = 300, n_steps: int = 30, topk: int = 30, noise_std: float = 1.0,
+                 temperature: float = 0.5, seed: int = DEFAULT_SEED) -> None:
+        super().__init__(model, seed=seed, samples=num_samples, iterations=n_steps, elites=topk, noise_std=noise_std,
+                         temperature=temperature)
