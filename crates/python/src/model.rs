@@ -83,6 +83,24 @@ fn parse<T: std::str::FromStr<Err = String>>(s: &str) -> PyResult<T> {
     s.parse().map_err(value_error)
 }
 
+/// A plan to start from, `[horizon, block_dim]` finite values, copied out of the array.
+fn plan_start(
+    a: Option<&PyReadonlyArrayDyn<'_, f32>>,
+    what: &str,
+    horizon: usize,
+    bd: usize,
+) -> PyResult<Option<Vec<f32>>> {
+    let Some(a) = a else { return Ok(None) };
+    let v = contiguous(a, what)?;
+    if v.len() != horizon * bd || !v.iter().all(|x| x.is_finite()) {
+        return Err(value_error(format!(
+            "{what} of shape {:?}: expected [{horizon}, {bd}] finite values",
+            a.shape()
+        )));
+    }
+    Ok(Some(v.to_vec()))
+}
+
 /// Self-consistency's hops: the given ones or the release's `[2, H - 2]`, checked.
 fn hops_for(model: &dyn PlanningModel, beta: f32, hops: Option<Vec<usize>>, horizon: usize) -> PyResult<Vec<usize>> {
     if !(beta.is_finite() && beta >= 0.0) {
@@ -257,19 +275,7 @@ impl Model {
         let bd = self.inner.block_dim();
         let hops = hops_for(self.inner.as_ref(), beta, hops, horizon)?;
         let dim = horizon * bd;
-        let mean = match &init_mean {
-            None => vec![0f32; dim],
-            Some(m) => {
-                let v = contiguous(m, "init_mean")?;
-                if v.len() != dim || !v.iter().all(|x| x.is_finite()) {
-                    return Err(value_error(format!(
-                        "init_mean of shape {:?}: expected [{horizon}, {bd}] finite values",
-                        m.shape()
-                    )));
-                }
-                v.to_vec()
-            }
-        };
+        let mean = plan_start(init_mean.as_ref(), "init_mean", horizon, bd)?.unwrap_or_else(|| vec![0f32; dim]);
         let run = self.detached(py, move |m| {
             let t0 = Instant::now();
             let mut timer = DynamicsTimer::default();
@@ -331,19 +337,7 @@ impl Model {
         let bd = self.inner.block_dim();
         let action_dim = self.run.action_dim;
         let hops = hops_for(self.inner.as_ref(), beta, hops, horizon)?;
-        let warm = match &warm {
-            None => None,
-            Some(w) => {
-                let v = contiguous(w, "warm")?;
-                if v.len() != horizon * bd || !v.iter().all(|x| x.is_finite()) {
-                    return Err(value_error(format!(
-                        "warm of shape {:?}: expected [{horizon}, {bd}] finite values",
-                        w.shape()
-                    )));
-                }
-                Some(v.to_vec())
-            }
-        };
+        let warm = plan_start(warm.as_ref(), "warm", horizon, bd)?;
         let run = self.detached(py, move |m| {
             let t0 = Instant::now();
             let mut timer = DynamicsTimer::default();

@@ -97,19 +97,9 @@ class CEMSolver:
         z-scored (a torch tensor when the inputs hold torch tensors), ``costs`` (each env's
         mean elite cost of the last iteration), ``mean`` and ``var`` (one array each, as SWM)
         and ``best_cost`` per env and iteration."""
-        torch_like = any(is_torch(v) for v in info_dict.values()) or is_torch(init_action)
-        z = self._encode(info_dict, "pixels")
-        g = self._encode(info_dict, "goal")
-        n = z.shape[0]
-        if g.shape[0] != n:
-            raise ValueError(f"info_dict holds {n} current frames but {g.shape[0]} goal frames")
-        h, bd = self._horizon, self._action_dim
-        init = np.zeros((n, h, bd), dtype=np.float32)
-        if init_action is not None:
-            given = as_array(init_action, np.float32, "init_action")
-            if given.ndim != 3 or given.shape[0] != n or given.shape[1] > h or given.shape[2] != bd:
-                raise ValueError(f"init_action of shape {given.shape}: expected ({n}, k <= {h}, {bd})")
-            init[:, : given.shape[1]] = given
+        torch_like, z, g, init = self._inputs(info_dict, init_action)
+        n, h, bd = z.shape[0], self._horizon, self._action_dim
+        init = np.zeros((n, h, bd), dtype=np.float32) if init is None else init
         actions = np.empty((n, h, bd), dtype=np.float32)
         stds = np.empty((n, h, bd), dtype=np.float32)
         costs, best = [], []
@@ -140,6 +130,25 @@ class CEMSolver:
             "best_cost": np.stack(best),
         }
 
+    def _inputs(self, info_dict: dict, init_action: Any) -> tuple:
+        """``(torch_like, z, goal latents, start)``: the envs' latents and ``init_action``
+        padded with zeros to ``(n, horizon, block)`` (None when not given)."""
+        torch_like = any(is_torch(v) for v in info_dict.values()) or is_torch(init_action)
+        z = self._encode(info_dict, "pixels")
+        g = self._encode(info_dict, "goal")
+        n = z.shape[0]
+        if g.shape[0] != n:
+            raise ValueError(f"info_dict holds {n} current frames but {g.shape[0]} goal frames")
+        if init_action is None:
+            return torch_like, z, g, None
+        h, bd = self._horizon, self._action_dim
+        given = as_array(init_action, np.float32, "init_action")
+        if given.ndim != 3 or given.shape[0] != n or given.shape[1] > h or given.shape[2] != bd:
+            raise ValueError(f"init_action of shape {given.shape}: expected ({n}, k <= {h}, {bd})")
+        start = np.zeros((n, h, bd), dtype=np.float32)
+        start[:, : given.shape[1]] = given
+        return torch_like, z, g, start
+
     def _seed(self, env_index: int) -> int:
         return (self.seed * 1_000_003 + self._solves * 10_007 + env_index) % (1 << 63)
 
@@ -162,21 +171,9 @@ class _OptimiserSolver(CEMSolver):
         self.settings = {k: v for k, v in settings.items() if v is not None}
 
     def solve(self, info_dict: dict, init_action: Any = None) -> dict:
-        torch_like = any(is_torch(v) for v in info_dict.values()) or is_torch(init_action)
-        z = self._encode(info_dict, "pixels")
-        g = self._encode(info_dict, "goal")
-        n = z.shape[0]
-        if g.shape[0] != n:
-            raise ValueError(f"info_dict holds {n} current frames but {g.shape[0]} goal frames")
-        h, bd = self._horizon, self._action_dim
+        torch_like, z, g, warm = self._inputs(info_dict, init_action)
+        n, h, bd = z.shape[0], self._horizon, self._action_dim
         settings = json.dumps({**self.settings, "horizon": h})
-        warm = None
-        if init_action is not None:
-            given = as_array(init_action, np.float32, "init_action")
-            if given.ndim != 3 or given.shape[0] != n or given.shape[1] > h or given.shape[2] != bd:
-                raise ValueError(f"init_action of shape {given.shape}: expected ({n}, k <= {h}, {bd})")
-            warm = np.zeros((n, h, bd), dtype=np.float32)
-            warm[:, : given.shape[1]] = given
         actions = np.empty((n, h, bd), dtype=np.float32)
         best = []
         for i in range(n):
