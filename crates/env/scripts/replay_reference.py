@@ -1,12 +1,12 @@
 """Replays episodes in the original simulators, for crates/env/tests/replay_reference.rs.
 
-Reads JSON on stdin: {"env": "pusht" | "two-room" | "reacher", "episodes": [{"start": [...],
+Reads JSON on stdin: {"env": "pusht" | "two-room" | "reacher" | "reacher-swm", "episodes": [{"start": [...],
 "goal": [...], "actions": [[...], ...]}, ...]} with states in fastlewm's layout (docs/envs-*.md),
 restores each start in the original, applies the actions one env step at a time and prints
 {"versions": {...}, "states": [[state after reset, after step 1, ...], ...]} in the same layout.
 
 The originals: stable-worldmodel's `PushT` (pymunk) and `TwoRoomEnv`, dm_control's `reacher`
-(MuJoCo). Needs `pip install -r scripts/python-requirements.txt` (scripts/python-env).
+(MuJoCo), and stable-worldmodel's `swm/ReacherDMControl-v0` around it (for the MuJoCo backend). Needs `pip install -r scripts/python-requirements.txt` (scripts/python-env).
 """
 
 import json
@@ -73,9 +73,32 @@ def replay_reacher(episodes):
     return out, {"dm_control": version("dm_control"), "mujoco": version("mujoco")}
 
 
+def replay_reacher_swm(episodes):
+    """stable-worldmodel's own `swm/ReacherDMControl-v0` (its env step repeats the action twice),
+    started from each episode's state through its `reset(options={"state": ...})`."""
+    import gymnasium as gym
+    import stable_worldmodel  # noqa: F401
+
+    env = gym.make("swm/ReacherDMControl-v0").unwrapped
+    out = []
+    for ep in episodes:
+        _, info = env.reset(seed=0, options={"state": np.array(ep["start"], dtype=np.float64)})
+        states = [info["qpos"].tolist() + info["qvel"].tolist()]
+        for a in ep["actions"]:
+            *_, info = env.step(np.array(a, dtype=np.float32))
+            states.append(info["qpos"].tolist() + info["qvel"].tolist())
+        out.append(states)
+    return out, {p: version(p) for p in ("stable-worldmodel", "dm_control", "mujoco")}
+
+
 def main():
     job = json.load(sys.stdin)
-    replay = {"pusht": replay_pusht, "two-room": replay_two_room, "reacher": replay_reacher}[job["env"]]
+    replay = {
+        "pusht": replay_pusht,
+        "two-room": replay_two_room,
+        "reacher": replay_reacher,
+        "reacher-swm": replay_reacher_swm,
+    }[job["env"]]
     states, versions = replay(job["episodes"])
     json.dump({"versions": versions, "states": states}, sys.stdout)
 

@@ -6,6 +6,8 @@
 
 pub mod cube;
 mod image;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 mod policy;
 pub mod pusht;
 pub mod reacher;
@@ -39,6 +41,9 @@ pub enum EnvError {
     },
     #[error("non-finite value in {what} given to '{env}'")]
     NonFinite { env: &'static str, what: &'static str },
+    /// A MuJoCo scene that cannot be used (feature `mujoco`).
+    #[error("MuJoCo scene {path}: {reason}")]
+    Scene { path: String, reason: String },
 }
 
 /// What one environment step reports.

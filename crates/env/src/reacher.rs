@@ -126,6 +126,11 @@ impl Reacher {
         self.qd = [s[2], s[3]];
     }
 
+    /// The success test of the current state against the episode's goal.
+    pub fn at_goal(&self) -> bool {
+        reacher_success(&self.state_f64(), &self.goal, self.threshold)
+    }
+
     /// One physics step with controls `u`.
     pub fn physics_step(&mut self, u: [f64; 2]) {
         physics_step(&self.links, &mut self.q, &mut self.qd, u, self.damping);
@@ -215,7 +220,7 @@ impl Env for Reacher {
             self.physics_step([action[0] as f64, action[1] as f64]);
         }
         Ok(StepInfo {
-            success: reacher_success(&self.state_f64(), &self.goal, self.threshold),
+            success: self.at_goal(),
         })
     }
 

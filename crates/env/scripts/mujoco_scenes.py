@@ -1,0 +1,51 @@
+"""Exports the MuJoCo scenes of the originals, compiled by the originals' own code, for the
+`mujoco` feature (crates/env/src/mujoco.rs, docs/mujoco.md).
+
+    python mujoco_scenes.py OUT_DIR
+
+Writes OUT_DIR/<scene>.mjb (MuJoCo's binary model: exactly what the original steps, meshes
+included), OUT_DIR/<scene>.xml (the same model as MJCF, for reading) and OUT_DIR/scenes.json
+(the packages and versions that produced them). Nothing here is hand-written: each scene is the
+model the original environment holds after its own reset.
+"""
+
+import json
+import pathlib
+import sys
+from importlib.metadata import version
+
+import gymnasium as gym
+import mujoco
+import stable_worldmodel  # noqa: F401  (registers the swm/ environments)
+
+
+def reacher_model():
+    """stable-worldmodel's `swm/ReacherDMControl-v0`: dm_control's reacher.xml composed by
+    dm_control's mjcf with SWM's default variations, as its physics holds it."""
+    env = gym.make("swm/ReacherDMControl-v0")
+    env.reset(seed=0)
+    return env.unwrapped.env.physics.model.ptr
+
+
+SCENES = {"reacher": reacher_model}
+
+
+def main():
+    out = pathlib.Path(sys.argv[1])
+    out.mkdir(parents=True, exist_ok=True)
+    for name, make in SCENES.items():
+        model = make()
+        mujoco.mj_saveModel(model, str(out / f"{name}.mjb"), None)
+        mujoco.mj_saveLastXML(str(out / f"{name}.xml"), model)
+    packages = ["mujoco", "dm_control", "stable-worldmodel", "ogbench"]
+    (out / "scenes.json").write_text(
+        json.dumps(
+            {"scenes": sorted(SCENES), "versions": {p: version(p) for p in packages}},
+            indent=2,
+        )
+        + "\n"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+//! The originals' own physics (feature `mujoco`, docs/mujoco.md): MuJoCo 3.17.0 through
+//! mujoco-rs, stepping the scenes the original packages compile, exported once by
+//! `scripts/mujoco-scenes` (never hand-copied) into `.cache/mujoco/scenes/`.
+
+pub mod reacher;
+
+use std::path::{Path, PathBuf};
+
+use mujoco_rs::prelude::MjModel;
+
+use crate::EnvError;
+
+/// The MuJoCo release mujoco-rs 7.0.0 binds; datasets record it beside the simulator's name.
+pub const MUJOCO_VERSION: &str = "3.17.0";
+
+/// Where the exported scenes are read from: `FASTLEWM_MUJOCO_SCENES`, else this checkout's
+/// `.cache/mujoco/scenes` (where `scripts/mujoco-scenes` writes them).
+pub fn scenes_dir() -> PathBuf {
+    match std::env::var_os("FASTLEWM_MUJOCO_SCENES") {
+        Some(dir) => PathBuf::from(dir),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.cache/mujoco/scenes"),
+    }
+}
+
+/// The MuJoCo library this process loaded, refused unless it is the one the scenes were
+/// compiled by (an MJB file is only valid for the version that wrote it).
+pub fn check_library() -> Result<(), EnvError> {
+    let loaded = mujoco_rs::mujoco_version();
+    if loaded != MUJOCO_VERSION {
+        return Err(EnvError::Scene {
+            path: "libmujoco.so".into(),
+            reason: format!(
+                "MuJoCo {loaded} is loaded, fastlewm's scenes need {MUJOCO_VERSION} (scripts/mujoco-setup)"
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Loads the compiled scene `name` from `dir` (`<dir>/<name>.mjb`).
+pub fn load_scene(dir: &Path, name: &str) -> Result<MjModel, EnvError> {
+    check_library()?;
+    let path = dir.join(format!("{name}.mjb"));
+    if !path.is_file() {
+        return Err(EnvError::Scene {
+            path: path.display().to_string(),
+            reason: "missing; run `bash scripts/mujoco-scenes` (exports the originals' scenes)".into(),
+        });
+    }
+    MjModel::from_mjb(&path).map_err(|e| EnvError::Scene {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}

@@ -1,0 +1,136 @@
+//! The MuJoCo backend (feature `mujoco`) against the originals, on the same MuJoCo 3.17.0:
+//! episodes played by our MuJoCo Reacher are replayed from the same start states in
+//! stable-worldmodel's own `swm/ReacherDMControl-v0` (`scripts/replay_reference.py`), and the
+//! states must agree within 1e-6 over 50 steps, and stay within it over the whole 200-step
+//! episode, the wrist's joint limit included (docs/mujoco.md).
+//!
+//! Needs the exported scenes (`bash scripts/mujoco-scenes`) and the project's Python; skipped
+//! with a notice without them, a failure under CI.
+#![cfg(feature = "mujoco")]
+
+use std::path::Path;
+
+use fastlewm_env::mujoco::reacher::ReacherMj;
+use fastlewm_env::{Env, EnvError, make_policy};
+use serde_json::{Value, json};
+
+/// The env, or None (with a notice; a failure under CI) where the scenes are not exported.
+fn scene_env<E>(make: fn() -> Result<E, EnvError>) -> Option<E> {
+    match make() {
+        Ok(env) => Some(env),
+        Err(e) if fastlewm_testkit::in_ci() => panic!("{e}"),
+        Err(e) => {
+            eprintln!("skipped: {e}");
+            None
+        }
+    }
+}
+
+struct Played {
+    start: Vec<f32>,
+    actions: Vec<Vec<f32>>,
+    states: Vec<[f64; 4]>,
+}
+
+fn play(env: &mut ReacherMj, episodes: u64, steps: usize) -> Vec<Played> {
+    let mut policy = make_policy("reacher", "random", 7).unwrap();
+    (0..episodes)
+        .map(|e| {
+            env.reset(1000 + e);
+            // Started again from the f32 form that the original receives.
+            let start = env.state();
+            env.set_state(&start).unwrap();
+            policy.begin_episode(env, 1000 + e);
+            let mut states = vec![env.state_f64()];
+            let mut actions = Vec::new();
+            for _ in 0..steps {
+                let a = policy.act(env);
+                env.step(&a).unwrap();
+                states.push(env.state_f64());
+                actions.push(a);
+            }
+            Played { start, actions, states }
+        })
+        .collect()
+}
+
+#[test]
+fn mujoco_reacher_replays_in_stable_worldmodel() {
+    let Some(mut env) = scene_env(ReacherMj::new) else {
+        return;
+    };
+    let played = play(&mut env, 10, 200);
+    let Some(py) = fastlewm_testkit::reference_python(
+        "import stable_worldmodel, dm_control, mujoco; assert mujoco.__version__ == '3.17.0'",
+        "stable-worldmodel + dm_control on MuJoCo 3.17.0",
+    ) else {
+        return;
+    };
+    let job = json!({
+        "env": "reacher-swm",
+        "episodes": played.iter().map(|p| json!({"start": p.start, "actions": p.actions})).collect::<Vec<_>>(),
+    });
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_reference.py");
+    let out: Value = serde_json::from_str(&fastlewm_testkit::run_python(
+        &py,
+        &script,
+        &[],
+        job.to_string().as_bytes(),
+    ))
+    .unwrap();
+    eprintln!("reacher (MuJoCo): replayed in {}", out["versions"]);
+    let theirs: Vec<Vec<Vec<f64>>> = serde_json::from_value(out["states"].clone()).unwrap();
+    let worst = |steps: usize| {
+        let mut w = [0.0f64; 4];
+        for (p, t) in played.iter().zip(&theirs) {
+            assert_eq!(p.states.len(), t.len());
+            for (a, b) in p.states.iter().zip(t).take(steps + 1) {
+                for i in 0..4 {
+                    w[i] = w[i].max((a[i] - b[i]).abs());
+                }
+            }
+        }
+        w
+    };
+    for steps in [50, 200] {
+        eprintln!(
+            "reacher (MuJoCo): worst |ours - original| over {steps} steps (qpos, qvel): {:?}",
+            worst(steps)
+        );
+    }
+    // The wrist's limit (+-160 deg, a soft constraint) is reached in some episodes, so the
+    // constraint solver is compared too.
+    let limit = 160f64.to_radians() - 0.05;
+    let at_limit = played
+        .iter()
+        .filter(|p| p.states.iter().any(|s| s[1].abs() > limit))
+        .count();
+    eprintln!(
+        "reacher (MuJoCo): {at_limit} of {} episodes reach the wrist limit",
+        played.len()
+    );
+    assert!(worst(50).iter().all(|&d| d < 1e-6), "{:?}", worst(50));
+    assert!(worst(200).iter().all(|&d| d < 1e-6), "{:?}", worst(200));
+    assert!(at_limit > 0, "no episode reached the wrist limit");
+}
+
+#[test]
+fn a_missing_or_damaged_scene_is_one_line_naming_the_file() {
+    let dir = std::env::temp_dir().join(format!("fastlewm-mujoco-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = ReacherMj::from_dir(&dir)
+        .err()
+        .expect("a missing scene must be refused")
+        .to_string();
+    assert!(
+        err.contains("reacher.mjb") && err.contains("scripts/mujoco-scenes") && !err.contains('\n'),
+        "{err}"
+    );
+    std::fs::write(dir.join("reacher.mjb"), b"not a model").unwrap();
+    let err = ReacherMj::from_dir(&dir)
+        .err()
+        .expect("a damaged scene must be refused")
+        .to_string();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(err.contains("reacher.mjb") && !err.contains('\n'), "{err}");
+}
