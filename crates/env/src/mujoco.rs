@@ -37,9 +37,22 @@ pub fn check_library() -> Result<(), EnvError> {
     Ok(())
 }
 
+/// MuJoCo's messages to the console only: by default it also appends them to
+/// `MUJOCO_LOG.TXT` in the working directory, a file fastlewm would leave behind.
+fn console_only_log() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let config = mujoco_rs::wrappers::mj_logging::log_config().with_logto_file(false);
+        // SAFETY: runs once, before this process's first scene load (every MuJoCo use in
+        // fastlewm starts from `load_scene`), so no other thread is inside MuJoCo.
+        unsafe { mujoco_rs::wrappers::mj_logging::set_log_config(config) };
+    });
+}
+
 /// Loads the compiled scene `name` from `dir` (`<dir>/<name>.mjb`).
 pub fn load_scene(dir: &Path, name: &str) -> Result<MjModel, EnvError> {
     check_library()?;
+    console_only_log();
     let path = dir.join(format!("{name}.mjb"));
     if !path.is_file() {
         return Err(EnvError::Scene {

@@ -133,4 +133,6 @@ fn a_missing_or_damaged_scene_is_one_line_naming_the_file() {
         .to_string();
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(err.contains("reacher.mjb") && !err.contains('\n'), "{err}");
+    // MuJoCo's warning about the file went to the console, not to a log file left behind.
+    assert!(!Path::new("MUJOCO_LOG.TXT").exists(), "MuJoCo wrote MUJOCO_LOG.TXT");
 }
