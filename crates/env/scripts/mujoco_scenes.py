@@ -27,7 +27,15 @@ def reacher_model():
     return env.unwrapped.env.physics.model.ptr
 
 
-SCENES = {"reacher": reacher_model}
+def cube_single_model():
+    """stable-worldmodel's `swm/OGBCube-v0` (env_type 'single'): OGBench's manipspace arena with
+    the UR5e arm, the Robotiq 2F-85 gripper and one cube, composed by OGBench's own code."""
+    env = gym.make("swm/OGBCube-v0", env_type="single")
+    env.reset(seed=0)
+    return env.unwrapped._model
+
+
+SCENES = {"reacher": reacher_model, "cube-single": cube_single_model}
 
 
 def main():

@@ -73,9 +73,15 @@ def replay_reacher(episodes):
     return out, {"dm_control": version("dm_control"), "mujoco": version("mujoco")}
 
 
+def bits(x):
+    """float64 values as their bit patterns, for an exact JSON round trip."""
+    return np.ascontiguousarray(x, dtype=np.float64).view(np.uint64).tolist()
+
+
 def replay_reacher_swm(episodes):
     """stable-worldmodel's own `swm/ReacherDMControl-v0` (its env step repeats the action twice),
-    started from each episode's state through its `reset(options={"state": ...})`."""
+    started from each episode's state through its `reset(options={"state": ...})`; states as
+    bit patterns (`bits`)."""
     import gymnasium as gym
     import stable_worldmodel  # noqa: F401
 
@@ -83,16 +89,49 @@ def replay_reacher_swm(episodes):
     out = []
     for ep in episodes:
         _, info = env.reset(seed=0, options={"state": np.array(ep["start"], dtype=np.float64)})
-        states = [info["qpos"].tolist() + info["qvel"].tolist()]
+        states = [bits(np.concatenate([info["qpos"], info["qvel"]]))]
         for a in ep["actions"]:
             *_, info = env.step(np.array(a, dtype=np.float32))
-            states.append(info["qpos"].tolist() + info["qvel"].tolist())
+            states.append(bits(np.concatenate([info["qpos"], info["qvel"]])))
         out.append(states)
     return out, {p: version(p) for p in ("stable-worldmodel", "dm_control", "mujoco")}
 
 
+def cube_physics(job):
+    """stable-worldmodel's `swm/OGBCube-v0` (OGBench's cube-single) driven by uniform random
+    actions through its own controller: per episode MuJoCo's full integration state after the
+    reset, the physics steps per env step, and after each env step the controls the controller
+    set and the resulting qpos and qvel. fastlewm's MuJoCo replays the controls from the state.
+    Every float travels as its IEEE-754 bit pattern (an integer), so nothing is rounded on the way:
+    contact dynamics magnify a one-ulp difference."""
+    import gymnasium as gym
+    import mujoco
+    import stable_worldmodel  # noqa: F401
+
+    env = gym.make("swm/OGBCube-v0", env_type="single").unwrapped
+    spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+    out = []
+    for seed in job["seeds"]:
+        env.reset(seed=seed)
+        m, d = env._model, env._data
+        state = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, state, spec)
+        rng = np.random.default_rng(seed)
+        controls, states = [], []
+        for _ in range(job["steps"]):
+            env.step(rng.uniform(-1.0, 1.0, size=5))
+            controls.append(bits(d.ctrl))
+            states.append(bits(np.concatenate([d.qpos, d.qvel])))
+        out.append({"state": bits(state), "controls": controls, "states": states})
+    versions = {p: version(p) for p in ("stable-worldmodel", "ogbench", "mujoco")}
+    return {"spec": spec, "n_steps": env._n_steps, "episodes": out, "versions": versions}
+
+
 def main():
     job = json.load(sys.stdin)
+    if job["env"] == "cube-physics":
+        json.dump(cube_physics(job), sys.stdout)
+        return
     replay = {
         "pusht": replay_pusht,
         "two-room": replay_two_room,

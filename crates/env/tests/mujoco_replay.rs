@@ -12,11 +12,13 @@ use std::path::Path;
 
 use fastlewm_env::mujoco::reacher::ReacherMj;
 use fastlewm_env::{Env, EnvError, make_policy};
+use mujoco_rs::prelude::MjData;
 use serde_json::{Value, json};
 
-/// The env, or None (with a notice; a failure under CI) where the scenes are not exported.
-fn scene_env<E>(make: fn() -> Result<E, EnvError>) -> Option<E> {
-    match make() {
+/// What was built from a scene, or None (with a notice; a failure under CI) where the scenes
+/// are not exported.
+fn from_scene<T>(made: Result<T, EnvError>) -> Option<T> {
+    match made {
         Ok(env) => Some(env),
         Err(e) if fastlewm_testkit::in_ci() => panic!("{e}"),
         Err(e) => {
@@ -56,30 +58,24 @@ fn play(env: &mut ReacherMj, episodes: u64, steps: usize) -> Vec<Played> {
 
 #[test]
 fn mujoco_reacher_replays_in_stable_worldmodel() {
-    let Some(mut env) = scene_env(ReacherMj::new) else {
+    let Some(mut env) = from_scene(ReacherMj::new()) else {
         return;
     };
     let played = play(&mut env, 10, 200);
-    let Some(py) = fastlewm_testkit::reference_python(
-        "import stable_worldmodel, dm_control, mujoco; assert mujoco.__version__ == '3.17.0'",
-        "stable-worldmodel + dm_control on MuJoCo 3.17.0",
-    ) else {
-        return;
-    };
     let job = json!({
         "env": "reacher-swm",
         "episodes": played.iter().map(|p| json!({"start": p.start, "actions": p.actions})).collect::<Vec<_>>(),
     });
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_reference.py");
-    let out: Value = serde_json::from_str(&fastlewm_testkit::run_python(
-        &py,
-        &script,
-        &[],
-        job.to_string().as_bytes(),
-    ))
-    .unwrap();
+    let Some(out) = original("import stable_worldmodel, dm_control, mujoco", "dm_control", job) else {
+        return;
+    };
     eprintln!("reacher (MuJoCo): replayed in {}", out["versions"]);
-    let theirs: Vec<Vec<Vec<f64>>> = serde_json::from_value(out["states"].clone()).unwrap();
+    let theirs: Vec<Vec<Vec<f64>>> = out["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|ep| ep.as_array().unwrap().iter().map(floats).collect())
+        .collect();
     let worst = |steps: usize| {
         let mut w = [0.0f64; 4];
         for (p, t) in played.iter().zip(&theirs) {
@@ -112,6 +108,65 @@ fn mujoco_reacher_replays_in_stable_worldmodel() {
     assert!(worst(50).iter().all(|&d| d < 1e-6), "{:?}", worst(50));
     assert!(worst(200).iter().all(|&d| d < 1e-6), "{:?}", worst(200));
     assert!(at_limit > 0, "no episode reached the wrist limit");
+}
+
+/// OGBench's cube-single scene as exported, stepped by our MuJoCo with the controls the
+/// original's controller chose: from the same full integration state, the same qpos and qvel.
+/// (The scene and the stepping; the controller itself is the original's here.)
+#[test]
+fn cube_single_scene_steps_as_the_original() {
+    let dir = fastlewm_env::mujoco::scenes_dir();
+    let Some(model) = from_scene(fastlewm_env::mujoco::load_scene(&dir, "cube-single")) else {
+        return;
+    };
+    let job = json!({"env": "cube-physics", "seeds": [0, 1, 2, 3], "steps": 50});
+    let Some(out) = original("import stable_worldmodel, ogbench, mujoco", "OGBench", job) else {
+        return;
+    };
+    eprintln!("cube-single (MuJoCo): original {}", out["versions"]);
+    let spec = out["spec"].as_u64().unwrap() as u32;
+    let n_steps = out["n_steps"].as_u64().unwrap() as usize;
+    let mut worst = 0.0f64;
+    for ep in out["episodes"].as_array().unwrap() {
+        let state = floats(&ep["state"]);
+        let mut data = MjData::new(&model);
+        data.set_state(&state, spec).unwrap();
+        for (ctrl, theirs) in ep["controls"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(ep["states"].as_array().unwrap())
+        {
+            data.ctrl_mut().copy_from_slice(&floats(ctrl));
+            for _ in 0..n_steps {
+                data.step();
+            }
+            let theirs = floats(theirs);
+            let ours: Vec<f64> = data.qpos().iter().chain(data.qvel()).copied().collect();
+            assert_eq!(ours.len(), theirs.len());
+            for (a, b) in ours.iter().zip(&theirs) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+    }
+    eprintln!("cube-single (MuJoCo): worst |ours - original| of qpos and qvel over 50 env steps: {worst:e}");
+    assert!(worst < 1e-6, "{worst:e}");
+}
+
+/// The original's answer to `job` (`scripts/replay_reference.py`), or None where the reference
+/// Python lacks `imports` or another MuJoCo than 3.17.0 (a failure under CI).
+fn original(imports: &str, what: &str, job: Value) -> Option<Value> {
+    let check = format!("{imports}; assert mujoco.__version__ == '3.17.0'");
+    let py = fastlewm_testkit::reference_python(&check, &format!("stable-worldmodel + {what} on MuJoCo 3.17.0"))?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_reference.py");
+    let out = fastlewm_testkit::run_python(&py, &script, &[], job.to_string().as_bytes());
+    Some(serde_json::from_str(&out).unwrap())
+}
+
+/// f64 values sent as their bit patterns (`bits` in replay_reference.py).
+fn floats(v: &Value) -> Vec<f64> {
+    let bits: Vec<u64> = serde_json::from_value(v.clone()).unwrap();
+    bits.into_iter().map(f64::from_bits).collect()
 }
 
 #[test]
