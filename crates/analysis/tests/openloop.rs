@@ -48,6 +48,7 @@ fn an_exact_model_has_near_zero_error_at_every_horizon_both_ways() {
         image_size: 64,
         seed: 4,
         max_steps: None,
+        full_length: false,
         out: tmp.path().join("ds"),
         overwrite: false,
     };

@@ -99,6 +99,7 @@ fn main() {
         image_size: 64,
         seed: 0,
         max_steps: None,
+        full_length: false,
         out: dir.clone(),
         overwrite: true,
     };

@@ -118,6 +118,7 @@ fn collect_clips(dir: &Path, image_size: usize, batch: usize) -> anyhow::Result<
         image_size,
         seed: 7,
         max_steps: None,
+        full_length: false,
         out: dir.to_path_buf(),
         overwrite: true,
     };

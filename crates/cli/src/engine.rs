@@ -126,6 +126,15 @@ pub fn load_run_for_planner(
         run_dir.display(),
         loaded.run.env
     );
+    if let Some(sim) = &loaded.run.simulator {
+        anyhow::ensure!(
+            ds.meta.simulator == fastlewm_data::IMPORTED || *sim == ds.meta.simulator,
+            "{}: dataset comes from simulator '{}' but the run {} was trained on '{sim}' data",
+            ds.dir.display(),
+            ds.meta.simulator,
+            run_dir.display()
+        );
+    }
     anyhow::ensure!(
         loaded.model.image_size() == ds.image_size(),
         "{}: frames are {} px but the run {} encodes {} px",

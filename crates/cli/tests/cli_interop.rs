@@ -220,7 +220,7 @@ fn datasets_go_to_hdf5_and_back() {
         b.lines()
             .nth(1)
             .unwrap()
-            .starts_with("env       two-room (policy stable-worldmodel import"),
+            .starts_with("env       two-room on imported (policy stable-worldmodel import"),
         "{b}"
     );
     assert_eq!(

@@ -39,6 +39,7 @@ fn dataset(dir: &Path) -> PathBuf {
             image_size: 64,
             seed: 3,
             max_steps: None,
+            full_length: false,
             out: out.clone(),
             overwrite: false,
         },

@@ -18,6 +18,8 @@ pub struct CollectConfig {
     pub seed: u64,
     /// Steps per episode at most; `None` = the env's default.
     pub max_steps: Option<usize>,
+    /// Run every episode to `max_steps` instead of ending it at success.
+    pub full_length: bool,
     pub out: PathBuf,
     pub overwrite: bool,
 }
@@ -45,8 +47,8 @@ fn episode_seed(seed: u64, e: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Runs one episode: row t holds o_t, s_t and a_t; the episode ends at success or after
-/// `max_steps` actions, and its last row has a NaN action.
+/// Runs one episode: row t holds o_t, s_t and a_t; the episode ends at success (unless
+/// `full_length`) or after `max_steps` actions, and its last row has a NaN action.
 fn run_episode(cfg: &CollectConfig, e: usize, max_steps: usize) -> Result<Episode, DataError> {
     let err = |m: String| DataError::new(&cfg.out, m);
     let mut env = make_env(&cfg.env).map_err(|x| err(x.to_string()))?;
@@ -69,7 +71,7 @@ fn run_episode(cfg: &CollectConfig, e: usize, max_steps: usize) -> Result<Episod
         let a = policy.act(env.as_ref());
         let info = env.step(&a).map_err(|x| err(format!("episode {e}: {x}")))?;
         ep.actions.extend_from_slice(&a);
-        if info.success {
+        if info.success && !cfg.full_length {
             env.render_into(&mut img);
             ep.pixels.extend_from_slice(&img.data);
             ep.states.extend_from_slice(&env.state());
@@ -125,6 +127,7 @@ pub fn collect(cfg: &CollectConfig, mut progress: impl FnMut(usize, usize)) -> R
         policy: cfg.policy.clone(),
         seed: cfg.seed,
         max_episode_steps: max_steps,
+        simulator: probe.simulator().to_string(),
     };
     let mut writer = DatasetWriter::create(&cfg.out, spec, cfg.overwrite)?;
     let mut start = 0;

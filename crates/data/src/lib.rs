@@ -20,7 +20,7 @@ pub use clips::{ClipBatch, ClipIndex, ClipSampler, FRAMESKIP, split_episodes};
 pub use collect::{CollectConfig, collect};
 pub use dataset::Dataset;
 pub use error::DataError;
-pub use meta::{FORMAT_VERSION, Meta};
+pub use meta::{FORMAT_VERSION, IMPORTED, Meta, NATIVE};
 pub use normalise::ActionStats;
 pub use protocol::{EvalPair, GOAL_OFFSET, eval_pairs, noop_share, valid_start_rows};
 pub use summary::Summary;

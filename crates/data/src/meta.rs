@@ -43,6 +43,20 @@ pub struct Meta {
     pub state_columns: Vec<StateColumnMeta>,
     /// The program that wrote it, e.g. `fastlewm 0.1.0`.
     pub created_by: String,
+    /// The physics that produced it: `native`, `mujoco-3.17.0` (docs/mujoco.md), or
+    /// [`IMPORTED`]. Datasets written before it was recorded were all native.
+    #[serde(default = "native")]
+    pub simulator: String,
+}
+
+/// What a dataset of fastlewm's own physics records as its simulator.
+pub use fastlewm_env::NATIVE;
+
+/// What an imported dataset (another tool's HDF5) records as its simulator.
+pub const IMPORTED: &str = "imported";
+
+fn native() -> String {
+    NATIVE.to_string()
 }
 
 impl Meta {
@@ -76,19 +90,17 @@ impl Meta {
     /// be out of range: a known env, positive sizes, the env's action dim, and state columns
     /// that are plain file names inside the dataset.
     pub fn validate(&self) -> Result<(), String> {
-        let env = fastlewm_env::make_env(&self.env).map_err(|e| e.to_string())?;
+        let env = fastlewm_env::env_spec(&self.env).map_err(|e| e.to_string())?;
         if self.image_size == 0 || self.action_dim == 0 {
             return Err(format!(
                 "image size {} and action dim {} must both be at least 1",
                 self.image_size, self.action_dim
             ));
         }
-        if self.action_dim != env.action_dim() {
+        if self.action_dim != env.action_dim {
             return Err(format!(
                 "action dim {}, but {} takes {}-d actions",
-                self.action_dim,
-                self.env,
-                env.action_dim()
+                self.action_dim, self.env, env.action_dim
             ));
         }
         let mut seen = std::collections::BTreeSet::new();
@@ -119,12 +131,26 @@ impl Meta {
     /// carry other per-row columns and still train.
     pub fn check_env_states(&self) -> Result<(), String> {
         let env = fastlewm_env::make_env(&self.env).map_err(|e| e.to_string())?;
+        self.check_simulator(env.simulator())?;
         let want: Vec<(&str, usize)> = env.state_columns().iter().map(|c| (c.name, c.width)).collect();
         let have: Vec<(&str, usize)> = self.state_columns.iter().map(|c| (c.name.as_str(), c.width)).collect();
         if have != want {
             return Err(format!(
                 "state columns {have:?}, but setting {} to a row needs its state columns {want:?}",
                 self.env
+            ));
+        }
+        Ok(())
+    }
+
+    /// Refuses to replay the dataset's states on other physics than produced them (a native
+    /// Cube state is not a MuJoCo one; a MuJoCo Reacher's trajectories are not the closed
+    /// form's). Imported data names no fastlewm simulator and is not refused here.
+    pub fn check_simulator(&self, running: &str) -> Result<(), String> {
+        if self.simulator != IMPORTED && self.simulator != running {
+            return Err(format!(
+                "produced on simulator '{}', but this process runs {} on '{running}' (FASTLEWM_SIMULATOR=native|mujoco chooses; docs/mujoco.md)",
+                self.simulator, self.env
             ));
         }
         Ok(())

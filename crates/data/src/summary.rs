@@ -7,6 +7,8 @@ use crate::{DataError, Dataset};
 pub struct Summary {
     pub dir: String,
     pub env: String,
+    /// The physics that produced it (`native`, `mujoco-3.17.0`, `imported`).
+    pub simulator: String,
     pub policy: String,
     pub image_size: usize,
     pub episodes: usize,
@@ -30,6 +32,7 @@ impl Summary {
         Ok(Summary {
             dir: ds.dir.display().to_string(),
             env: ds.meta.env.clone(),
+            simulator: ds.meta.simulator.clone(),
             policy: ds.meta.policy.clone(),
             image_size: ds.image_size(),
             episodes: ds.episodes(),
@@ -59,8 +62,8 @@ impl std::fmt::Display for Summary {
         writeln!(f, "dataset   {}", self.dir)?;
         writeln!(
             f,
-            "env       {} (policy {}), {}x{} px",
-            self.env, self.policy, self.image_size, self.image_size
+            "env       {} on {} (policy {}), {}x{} px",
+            self.env, self.simulator, self.policy, self.image_size, self.image_size
         )?;
         writeln!(f, "episodes  {}", self.episodes)?;
         writeln!(f, "frames    {}", self.frames)?;

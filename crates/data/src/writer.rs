@@ -43,6 +43,9 @@ pub struct DatasetSpec {
     pub policy: String,
     pub seed: u64,
     pub max_episode_steps: usize,
+    /// The physics that produced it ([`Env::simulator`](fastlewm_env::Env::simulator), or
+    /// [`IMPORTED`](crate::IMPORTED) for another tool's data).
+    pub simulator: String,
 }
 
 impl DatasetWriter {
@@ -83,6 +86,7 @@ impl DatasetWriter {
                 })
                 .collect(),
             created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
+            simulator: spec.simulator,
         };
         Ok(DatasetWriter {
             staging: Some(staging),

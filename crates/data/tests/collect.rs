@@ -10,6 +10,7 @@ fn cfg(out: std::path::PathBuf, policy: &str, seed: u64) -> CollectConfig {
         image_size: 32,
         seed,
         max_steps: None,
+        full_length: false,
         out,
         overwrite: false,
     }

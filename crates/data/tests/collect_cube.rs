@@ -14,6 +14,7 @@ fn cube_collects_into_a_valid_dataset() {
         image_size: 64,
         seed: 5,
         max_steps: Some(60),
+        full_length: false,
         out: out.clone(),
         overwrite: false,
     };

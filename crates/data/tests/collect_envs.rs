@@ -15,6 +15,7 @@ fn pusht_and_reacher_collect_into_valid_datasets() {
             image_size: 64,
             seed: 3,
             max_steps: Some(60),
+            full_length: false,
             out: out.clone(),
             overwrite: false,
         };

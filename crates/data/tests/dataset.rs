@@ -21,6 +21,7 @@ fn build(dir: &Path, lens: &[usize]) -> PathBuf {
         policy: "hand".into(),
         seed: 0,
         max_episode_steps: 100,
+        simulator: "native".into(),
     };
     let mut w = DatasetWriter::create(&out, spec, false).unwrap();
     let mut r = 0usize;
@@ -92,6 +93,7 @@ fn an_unfinished_writer_leaves_nothing_under_the_final_name() {
         policy: "hand".into(),
         seed: 0,
         max_episode_steps: 1,
+        simulator: "native".into(),
     };
     let w = DatasetWriter::create(&out, spec.clone(), false).unwrap();
     drop(w);
@@ -336,4 +338,37 @@ fn protocol_starts_leave_25_steps_in_the_episode() {
     assert_eq!((solved, total), (8, 8));
     let (solved, _) = noop_share(&ds, |s, g| (g[0] - s[0]).abs() < 25.0);
     assert_eq!(solved, 0);
+}
+
+/// The simulator a dataset came from is recorded, read back, defaults to native for datasets
+/// written before it was recorded, and a replay on other physics is refused in one line.
+#[test]
+fn the_simulator_is_recorded_and_a_mismatch_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = build(tmp.path(), &[5]);
+    let text = std::fs::read_to_string(dir.join("meta.json")).unwrap();
+    assert!(text.contains("\"simulator\": \"native\""), "{text}");
+    // Rewritten as a dataset from before the field, and as one from MuJoCo.
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v.as_object_mut().unwrap().remove("simulator");
+    std::fs::write(dir.join("meta.json"), v.to_string()).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    assert_eq!(ds.meta.simulator, NATIVE);
+    assert!(ds.meta.check_simulator(NATIVE).is_ok());
+    v["simulator"] = "mujoco-3.17.0".into();
+    std::fs::write(dir.join("meta.json"), v.to_string()).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    let err = ds.meta.check_simulator(NATIVE).unwrap_err();
+    assert!(
+        err.contains("'mujoco-3.17.0'")
+            && err.contains("'native'")
+            && err.contains("FASTLEWM_SIMULATOR")
+            && !err.contains('\n'),
+        "{err}"
+    );
+    assert!(ds.meta.check_env_states().is_err());
+    // Another tool's data names no fastlewm physics and is not refused for it.
+    v["simulator"] = IMPORTED.into();
+    std::fs::write(dir.join("meta.json"), v.to_string()).unwrap();
+    assert!(Dataset::open(&dir).unwrap().meta.check_simulator(NATIVE).is_ok());
 }

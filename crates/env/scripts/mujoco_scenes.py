@@ -4,7 +4,7 @@
     python mujoco_scenes.py OUT_DIR
 
 Writes OUT_DIR/<scene>.mjb (MuJoCo's binary model: exactly what the original steps, meshes
-included), OUT_DIR/<scene>.xml (the same model as MJCF, for reading) and OUT_DIR/scenes.json
+included), OUT_DIR/<scene>.xml (the same model as MJCF, for reading; not for the IK arm) and OUT_DIR/scenes.json
 (the packages and versions that produced them). Nothing here is hand-written: each scene is the
 model the original environment holds after its own reset.
 """
@@ -35,7 +35,18 @@ def cube_single_model():
     return env.unwrapped._model
 
 
-SCENES = {"reacher": reacher_model, "cube-single": cube_single_model}
+def ur5e_ik_model():
+    """The arm alone that OGBench's differential-IK controller solves on (manipspace's
+    `ur5e.xml`, compiled by OGBench's own code inside the same `swm/OGBCube-v0`)."""
+    env = gym.make("swm/OGBCube-v0", env_type="single")
+    env.reset(seed=0)
+    return env.unwrapped._ik._model
+
+
+# The scenes whose MJCF MuJoCo can write back: `mj_saveLastXML` needs the model to be the last
+# one parsed from XML, which the IK arm (compiled before the scene) is not.
+READABLE = {"reacher", "cube-single"}
+SCENES = {"reacher": reacher_model, "cube-single": cube_single_model, "ur5e-ik": ur5e_ik_model}
 
 
 def main():
@@ -44,7 +55,8 @@ def main():
     for name, make in SCENES.items():
         model = make()
         mujoco.mj_saveModel(model, str(out / f"{name}.mjb"), None)
-        mujoco.mj_saveLastXML(str(out / f"{name}.xml"), model)
+        if name in READABLE:
+            mujoco.mj_saveLastXML(str(out / f"{name}.xml"), model)
     packages = ["mujoco", "dm_control", "stable-worldmodel", "ogbench"]
     (out / "scenes.json").write_text(
         json.dumps(

@@ -127,10 +127,45 @@ def cube_physics(job):
     return {"spec": spec, "n_steps": env._n_steps, "episodes": out, "versions": versions}
 
 
+def replay_cube_swm(job):
+    """stable-worldmodel's own `swm/OGBCube-v0` (cube-single, data-collection mode, as its Cube
+    data is collected), started from each episode's qpos and qvel through its
+    `reset(options={"state": ...})` with the target marker set by its `set_target_pos`, then
+    stepped with the episode's float32 actions through OGBench's own controller. After each
+    step: qpos and qvel, the controls the controller set, and the gripper-contact reading, all
+    as bit patterns (`bits`)."""
+    import gymnasium as gym
+    import mujoco
+    import stable_worldmodel  # noqa: F401
+
+    env = gym.make("swm/OGBCube-v0", env_type="single", mode="data_collection").unwrapped
+    out = []
+    for ep in job["episodes"]:
+        start = np.array(ep["start"], dtype=np.uint64).view(np.float64)
+        env.reset(seed=0)
+        nq, nv = env._model.nq, env._model.nv
+        env.reset(seed=0, options={"state": start[: nq + nv].copy()})
+        env.set_target_pos(0, start[nq + nv : nq + nv + 3], start[nq + nv + 3 : nq + nv + 7])
+        mujoco.mj_forward(env._model, env._data)
+        d = env._data
+        states, controls, contacts = [bits(np.concatenate([d.qpos, d.qvel]))], [], []
+        for a in ep["actions"]:
+            *_, info = env.step(np.array(a, dtype=np.float32))
+            states.append(bits(np.concatenate([d.qpos, d.qvel])))
+            controls.append(bits(d.ctrl))
+            contacts.append(bits(info["proprio/gripper_contact"]))
+        out.append({"states": states, "controls": controls, "contacts": contacts})
+    versions = {p: version(p) for p in ("stable-worldmodel", "ogbench", "mujoco")}
+    return {"episodes": out, "versions": versions}
+
+
 def main():
     job = json.load(sys.stdin)
     if job["env"] == "cube-physics":
         json.dump(cube_physics(job), sys.stdout)
+        return
+    if job["env"] == "cube-swm":
+        json.dump(replay_cube_swm(job), sys.stdout)
         return
     replay = {
         "pusht": replay_pusht,

@@ -12,12 +12,16 @@ mod policy;
 pub mod pusht;
 pub mod reacher;
 mod registry;
+mod simulator;
 pub mod spec;
 pub mod two_room;
 
 pub use image::RgbImage;
 pub use policy::{Policy, RandomPolicy};
-pub use registry::{ENV_NAMES, ENVS, env_from_file_name, env_spec, make_env, make_policy, policy_names};
+pub use registry::{
+    ENV_NAMES, ENVS, env_from_file_name, env_spec, make_env, make_env_on, make_policy, make_policy_on, policy_names,
+};
+pub use simulator::{MUJOCO, MUJOCO_ENVS, NATIVE, Simulator};
 pub use spec::{EnvSpec, Episodes, PolicySpec, Probe};
 
 /// Errors of environment construction and state handling.
@@ -41,6 +45,9 @@ pub enum EnvError {
     },
     #[error("non-finite value in {what} given to '{env}'")]
     NonFinite { env: &'static str, what: &'static str },
+    /// A simulator choice that cannot be honoured (`FASTLEWM_SIMULATOR`, feature `mujoco`).
+    #[error("{0}")]
+    Simulator(String),
     /// A MuJoCo scene that cannot be used (feature `mujoco`).
     #[error("MuJoCo scene {path}: {reason}")]
     Scene { path: String, reason: String },
@@ -67,6 +74,10 @@ pub struct StateColumn {
 pub trait Env: Send {
     /// Registry name, e.g. `two-room`.
     fn name(&self) -> &'static str;
+    /// The physics it runs on, as datasets record it ([`NATIVE`] or [`MUJOCO`]).
+    fn simulator(&self) -> &'static str {
+        NATIVE
+    }
     /// Dimension of one primitive action.
     fn action_dim(&self) -> usize;
     /// The state vector's layout as dataset columns, in order.

@@ -2,13 +2,38 @@
 //! mujoco-rs, stepping the scenes the original packages compile, exported once by
 //! `scripts/mujoco-scenes` (never hand-copied) into `.cache/mujoco/scenes/`.
 
+pub mod cube;
+pub mod cube_oracle;
+pub mod diff_ik;
+pub mod lie;
 pub mod reacher;
+pub mod render;
 
 use std::path::{Path, PathBuf};
 
 use mujoco_rs::prelude::MjModel;
 
-use crate::EnvError;
+use crate::{Env, EnvError, Policy};
+
+/// The MuJoCo twin of a registry env (`cube`, `reacher`), with the scenes from [`scenes_dir`].
+pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    match name {
+        "cube" => Ok(Box::new(cube::CubeMj::new()?)),
+        "reacher" => Ok(Box::new(reacher::ReacherMj::new()?)),
+        other => Err(EnvError::Simulator(format!(
+            "{other} has no MuJoCo scene (only {})",
+            crate::MUJOCO_ENVS.join(", ")
+        ))),
+    }
+}
+
+/// The MuJoCo twin's own version of a data policy, where its state layout needs one.
+pub fn make_policy(env: &str, policy: &str, seed: u64) -> Option<Box<dyn Policy>> {
+    match (env, policy) {
+        ("cube", "oracle") => Some(Box::new(cube_oracle::CubeMjOracle::new(seed))),
+        _ => None,
+    }
+}
 
 /// The MuJoCo release mujoco-rs 7.0.0 binds; datasets record it beside the simulator's name.
 pub const MUJOCO_VERSION: &str = "3.17.0";

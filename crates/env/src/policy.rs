@@ -1,5 +1,6 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::Env;
 
@@ -37,4 +38,17 @@ impl Policy for RandomPolicy {
             .map(|_| self.rng.random_range(-1.0f32..=1.0))
             .collect()
     }
+}
+
+/// stable-worldmodel's `ExpertPolicy` noise on an OGBench oracle's action: Gaussian of standard
+/// deviations `[xi, xi, xi, 3 xi, 10 xi]` (position, yaw, gripper), then clipped to [-1, 1].
+pub(crate) fn expert_noise(a: &[f64; 5], xi: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    const SCALES: [f64; 5] = [1.0, 1.0, 1.0, 3.0, 10.0];
+    a.iter()
+        .zip(SCALES)
+        .map(|(&v, s)| {
+            let n: f64 = StandardNormal.sample(rng);
+            (v + xi * s * n).clamp(-1.0, 1.0) as f32
+        })
+        .collect()
 }

@@ -1,7 +1,7 @@
 //! The environments fastlewm knows: one [`EnvSpec`] line each, in the order reports list them.
 
 use crate::spec::EnvSpec;
-use crate::{Env, EnvError, Policy, cube, pusht, reacher, two_room};
+use crate::{Env, EnvError, Policy, Simulator, cube, pusht, reacher, two_room};
 
 /// Every environment's entry.
 pub const ENVS: &[&EnvSpec] = &[&two_room::SPEC, &pusht::SPEC, &reacher::SPEC, &cube::SPEC];
@@ -25,9 +25,31 @@ pub fn env_spec(name: &str) -> Result<&'static EnvSpec, EnvError> {
         .ok_or_else(|| EnvError::UnknownEnv(name.to_string()))
 }
 
-/// Builds an environment by registry name.
+/// Builds an environment by registry name, on the simulator this process runs
+/// ([`Simulator::requested`]).
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    Ok((env_spec(name)?.make)())
+    make_env_on(name, Simulator::requested()?)
+}
+
+/// Builds an environment on the given simulator (native where it has no MuJoCo scene).
+pub fn make_env_on(name: &str, simulator: Simulator) -> Result<Box<dyn Env>, EnvError> {
+    let spec = env_spec(name)?;
+    match simulator.for_env(name) {
+        Simulator::Native => Ok((spec.make)()),
+        Simulator::Mujoco => mujoco_env(name),
+    }
+}
+
+#[cfg(feature = "mujoco")]
+fn mujoco_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    crate::mujoco::make_env(name)
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn mujoco_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    Err(EnvError::Simulator(format!(
+        "{name} on MuJoCo needs a fastlewm built with the `mujoco` feature (docs/mujoco.md)"
+    )))
 }
 
 /// The data policies an environment offers; the first is its default.
@@ -35,9 +57,23 @@ pub fn policy_names(env: &str) -> Result<Vec<&'static str>, EnvError> {
     Ok(env_spec(env)?.policy_names())
 }
 
-/// Builds a data-collection policy for `env` by name.
+/// Builds a data-collection policy for `env` by name, for the simulator this process runs.
 pub fn make_policy(env: &str, policy: &str, seed: u64) -> Result<Box<dyn Policy>, EnvError> {
+    make_policy_on(env, policy, seed, Simulator::requested()?)
+}
+
+/// [`make_policy`] for the given simulator: an env's MuJoCo twin may read another state
+/// layout, so its policies are its own where it has them.
+pub fn make_policy_on(env: &str, policy: &str, seed: u64, simulator: Simulator) -> Result<Box<dyn Policy>, EnvError> {
     let spec = env_spec(env)?;
+    #[cfg(feature = "mujoco")]
+    if simulator.for_env(env) == Simulator::Mujoco
+        && let Some(p) = crate::mujoco::make_policy(env, policy, seed)
+    {
+        return Ok(p);
+    }
+    #[cfg(not(feature = "mujoco"))]
+    let _ = simulator;
     match spec.policies.iter().find(|p| p.name == policy) {
         Some(p) => Ok((p.make)(seed)),
         None => Err(EnvError::UnknownPolicy {
@@ -63,6 +99,8 @@ mod tests {
 
     #[test]
     fn registry_builds_known_envs_and_names_the_unknown() {
+        let make_env = |name: &str| make_env_on(name, Simulator::Native);
+        let make_policy = |env: &str, policy: &str, seed| make_policy_on(env, policy, seed, Simulator::Native);
         let env = make_env("two-room").unwrap();
         assert_eq!((env.name(), env.action_dim(), env.state_dim()), ("two-room", 2, 2));
         let err = make_env("three-room").err().unwrap().to_string();

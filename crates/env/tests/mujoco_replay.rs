@@ -10,8 +10,10 @@
 
 use std::path::Path;
 
+use fastlewm_env::mujoco::cube::CubeMj;
+use fastlewm_env::mujoco::cube_oracle::CubeMjOracle;
 use fastlewm_env::mujoco::reacher::ReacherMj;
-use fastlewm_env::{Env, EnvError, make_policy};
+use fastlewm_env::{Env, EnvError, Policy, RandomPolicy, make_policy};
 use mujoco_rs::prelude::MjData;
 use serde_json::{Value, json};
 
@@ -151,6 +153,95 @@ fn cube_single_scene_steps_as_the_original() {
     }
     eprintln!("cube-single (MuJoCo): worst |ours - original| of qpos and qvel over 50 env steps: {worst:e}");
     assert!(worst < 1e-6, "{worst:e}");
+}
+
+/// Episodes of our MuJoCo Cube (OGBench's controller ported, our reset), replayed from the
+/// same qpos, qvel and target in stable-worldmodel's own `swm/OGBCube-v0` with the same
+/// float32 actions: the controls its controller sets, the states and the contact readings.
+/// Half the episodes are driven by the oracle (grasps: contacts between pads and cube), half by
+/// uniform random actions.
+#[test]
+fn mujoco_cube_replays_in_stable_worldmodel() {
+    let Some(mut env) = from_scene(CubeMj::new()) else {
+        return;
+    };
+    const STEPS: usize = 50;
+    let mut played = Vec::new();
+    for (e, policy) in ["oracle", "oracle", "random", "random"].iter().enumerate() {
+        let mut policy = make_policy_mj(policy, 11 + e as u64);
+        env.reset(2000 + e as u64);
+        let start = env.state();
+        env.set_state(&start).unwrap();
+        policy.begin_episode(&env, 2000 + e as u64);
+        let mut states = vec![qpos_qvel(&env)];
+        let (mut actions, mut controls, mut contacts) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..STEPS {
+            let a = policy.act(&env);
+            env.step(&a).unwrap();
+            states.push(qpos_qvel(&env));
+            controls.push(env.data().ctrl().to_vec());
+            contacts.push(env.proprio().gripper_contact);
+            actions.push(a);
+        }
+        let start_bits: Vec<u64> = env_start_bits(&start);
+        played.push((start_bits, actions, states, controls, contacts));
+    }
+    let job = json!({
+        "env": "cube-swm",
+        "episodes": played.iter().map(|p| json!({"start": p.0, "actions": p.1})).collect::<Vec<_>>(),
+    });
+    let Some(out) = original("import stable_worldmodel, ogbench, mujoco", "OGBench", job) else {
+        return;
+    };
+    eprintln!("cube (MuJoCo): replayed in {}", out["versions"]);
+    let (mut worst_state, mut worst_ctrl, mut worst_contact, mut touched) = (0.0f64, 0.0f64, 0.0f64, 0);
+    for (p, theirs) in played.iter().zip(out["episodes"].as_array().unwrap()) {
+        let t_states: Vec<Vec<f64>> = theirs["states"].as_array().unwrap().iter().map(floats).collect();
+        let t_ctrl: Vec<Vec<f64>> = theirs["controls"].as_array().unwrap().iter().map(floats).collect();
+        let t_contact: Vec<f64> = theirs["contacts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(floats)
+            .collect();
+        assert_eq!(t_states.len(), p.2.len());
+        for (a, b) in p.2.iter().zip(&t_states) {
+            worst_state = a.iter().zip(b).fold(worst_state, |w, (x, y)| w.max((x - y).abs()));
+        }
+        for (a, b) in p.3.iter().zip(&t_ctrl) {
+            worst_ctrl = a.iter().zip(b).fold(worst_ctrl, |w, (x, y)| w.max((x - y).abs()));
+        }
+        for (a, b) in p.4.iter().zip(&t_contact) {
+            worst_contact = worst_contact.max((a - b).abs());
+        }
+        touched += usize::from(p.4.iter().any(|&c| c > 0.5));
+    }
+    eprintln!(
+        "cube (MuJoCo): worst |ours - original| over {STEPS} steps: qpos+qvel {worst_state:e}, controls {worst_ctrl:e}, gripper contact {worst_contact:e}; {touched} of {} episodes close on something",
+        played.len()
+    );
+    assert!(worst_state < 1e-6, "{worst_state:e}");
+    assert!(worst_ctrl < 1e-6, "{worst_ctrl:e}");
+    assert!(worst_contact < 1e-6, "{worst_contact:e}");
+    assert!(touched > 0, "no episode closed the gripper on anything");
+}
+
+fn make_policy_mj(name: &str, seed: u64) -> Box<dyn Policy> {
+    match name {
+        "oracle" => Box::new(CubeMjOracle::new(seed)),
+        _ => Box::new(RandomPolicy::new(seed)),
+    }
+}
+
+fn qpos_qvel(env: &CubeMj) -> Vec<f64> {
+    env.data().qpos().iter().chain(env.data().qvel()).copied().collect()
+}
+
+/// The start the original receives: qpos, qvel and target in full precision, as bit patterns.
+fn env_start_bits(start: &[f32]) -> Vec<u64> {
+    let mut env = CubeMj::new().unwrap();
+    env.set_state(start).unwrap();
+    env.state_f64().iter().map(|v| v.to_bits()).collect()
 }
 
 /// The original's answer to `job` (`scripts/replay_reference.py`), or None where the reference

@@ -49,6 +49,7 @@ fn tiny_dataset(scratch: &Path) -> PathBuf {
             image_size: 8,
             seed: 0,
             max_steps: Some(30),
+            full_length: false,
             out: out.clone(),
             overwrite: false,
         };

@@ -273,6 +273,7 @@ pub fn import_lewm(
         action_stats: ctx.action_stats.clone(),
         dataset: ctx.dataset.clone(),
         dataset_digest: None,
+        simulator: None,
         train,
         created_by: format!(
             "fastlewm {} import-lewm {}",

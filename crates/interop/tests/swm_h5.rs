@@ -135,6 +135,7 @@ fn synthetic(dir: &Path) -> Dataset {
         policy: "test".into(),
         seed: 3,
         max_episode_steps: 119,
+        simulator: "native".into(),
     };
     let mut w = DatasetWriter::create(dir, spec, false).unwrap();
     let mut row = 0usize;

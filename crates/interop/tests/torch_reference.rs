@@ -112,6 +112,7 @@ fn write_run(dir: &Path, config: &ModelConfig, seed: u64) {
         },
         dataset: "torch-reference fixtures (random weights)".into(),
         dataset_digest: None,
+        simulator: None,
         train: TrainConfig::paper_defaults(4, 0, seed),
         created_by: "crates/interop/tests/torch_reference.rs".into(),
     })

@@ -19,6 +19,7 @@ fn dataset(dir: &std::path::Path) -> Dataset {
         image_size: 64,
         seed: 3,
         max_steps: None,
+        full_length: false,
         out: dir.join("ds"),
         overwrite: false,
     };

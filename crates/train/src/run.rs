@@ -155,6 +155,9 @@ pub struct RunConfig {
     /// imported runs and runs written before it was kept).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dataset_digest: Option<u64>,
+    /// The simulator its dataset came from (absent in imported runs and older runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulator: Option<String>,
     pub train: TrainConfig,
     pub created_by: String,
 }

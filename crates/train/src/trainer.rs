@@ -143,9 +143,17 @@ fn check_same_dataset(ds: &Dataset, cfg: &RunConfig) -> Result<(), TrainError> {
     Ok(())
 }
 
-/// FNV-1a of a dataset's metadata (env, policy, seed, sizes, counts).
+/// FNV-1a of a dataset's metadata (env, policy, seed, sizes, counts, simulator). A native
+/// dataset hashes as it did before datasets recorded their simulator, so runs on it still
+/// resume.
 pub fn dataset_digest(ds: &Dataset) -> u64 {
-    crate::run::fnv1a(serde_json::to_string(&ds.meta).expect("meta serialises").as_bytes())
+    let mut meta = serde_json::to_value(&ds.meta).expect("meta serialises");
+    if ds.meta.simulator == fastlewm_data::NATIVE
+        && let Some(m) = meta.as_object_mut()
+    {
+        m.remove("simulator");
+    }
+    crate::run::fnv1a(meta.to_string().as_bytes())
 }
 
 fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfig, u64), TrainError> {
@@ -201,6 +209,7 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
         action_stats: ds.action_stats()?,
         dataset: ds.dir.display().to_string(),
         dataset_digest: Some(dataset_digest(ds)),
+        simulator: Some(ds.meta.simulator.clone()),
         train: req.train.clone(),
         created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
     };

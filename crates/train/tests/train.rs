@@ -24,6 +24,7 @@ fn dataset(dir: &Path, episodes: usize, size: usize) -> PathBuf {
         image_size: size,
         seed: 11,
         max_steps: None,
+        full_length: false,
         out: out.clone(),
         overwrite: false,
     };

@@ -24,6 +24,10 @@ pub struct Args {
     /// Steps per episode at most (default: the env's own).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Run every episode to the step limit instead of ending it at success, as OGBench's own
+    /// data collection does (its oracle moves on to a new target after each placement).
+    #[arg(long)]
+    full_length: bool,
     /// Output dataset directory (must not exist unless --force).
     #[arg(long)]
     out: PathBuf,
@@ -44,6 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         image_size: a.image_size,
         seed: a.seed,
         max_steps: a.max_steps,
+        full_length: a.full_length,
         out: a.out,
         overwrite: a.force,
     };

@@ -104,6 +104,7 @@ fn run_in(a: &Args, r: &Recipe, work: &Path) -> anyhow::Result<Vec<EvalReport>> 
         image_size: 64,
         seed: a.seed,
         max_steps: None,
+        full_length: false,
         out: data.clone(),
         overwrite: false,
     };

@@ -11,7 +11,6 @@ use std::f64::consts::FRAC_PI_2;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use super::physics::CUBE_HALF;
 use super::{CUBE_BOX, Grasp, STATE_DIM, Scene};
@@ -147,12 +146,6 @@ impl Policy for CubeOracle {
             self.placements += 1;
             self.new_target();
         }
-        let scales = [1.0, 1.0, 1.0, 3.0, 10.0];
-        (0..5)
-            .map(|i| {
-                let n: f64 = StandardNormal.sample(&mut self.rng);
-                (a[i] + self.xi * scales[i] * n).clamp(-1.0, 1.0) as f32
-            })
-            .collect()
+        crate::policy::expert_noise(&a, self.xi, &mut self.rng)
     }
 }

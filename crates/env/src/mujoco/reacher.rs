@@ -86,6 +86,10 @@ impl Env for ReacherMj {
         NAME
     }
 
+    fn simulator(&self) -> &'static str {
+        crate::MUJOCO
+    }
+
     fn action_dim(&self) -> usize {
         2
     }

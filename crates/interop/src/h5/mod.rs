@@ -118,6 +118,7 @@ impl H5Source {
             policy: format!("stable-worldmodel import of {}", self.path.display()),
             seed: 0,
             max_episode_steps: self.layout.ep_len.iter().max().map_or(0, |l| *l as usize - 1),
+            simulator: fastlewm_data::IMPORTED.to_string(),
         };
         let mut writer = DatasetWriter::create(out, spec, opts.force)?;
         let (src, a_dim) = (self.layout.image_size, self.layout.action_dim);

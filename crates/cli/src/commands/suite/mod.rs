@@ -182,6 +182,7 @@ fn collect_stage<'a>(
             image_size: r.image_size,
             seed: a.seed,
             max_steps: None,
+            full_length: false,
             out,
             overwrite: true,
         };
