@@ -1,5 +1,5 @@
 """Frames of OGBench's cube-single scene from MuJoCo's own renderer, for
-crates/env/tests/mujoco_frames.rs (fastlewm's CPU rasteriser, crates/env/src/mujoco/render.rs).
+crates/env/tests/mujoco_frames.rs (fastlewm's CPU rasteriser, crates/env/src/mujoco/render/).
 
 Usage: python mujoco_frames.py OUT_DIR [SEED ...]
        python mujoco_frames.py --probe    (exits 0 when an OpenGL backend works)

@@ -1,4 +1,4 @@
-//! fastlewm's CPU rasteriser for MuJoCo scenes (`crates/env/src/mujoco/render.rs`) against
+//! fastlewm's CPU rasteriser for MuJoCo scenes (`crates/env/src/mujoco/render/`) against
 //! MuJoCo's own OpenGL renderer: stable-worldmodel's `swm/OGBCube-v0` renders camera
 //! `front_pixels` at 224x224 and 64x64 (`scripts/mujoco_frames.py`, 6 states: 3 seeds, at the
 //! reset and after 30 random actions); we set the same qpos, qvel, mocap poses and geom rgba
