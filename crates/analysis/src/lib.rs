@@ -4,13 +4,11 @@
 
 pub mod canvas;
 pub mod fit;
-pub mod interval;
 pub mod openloop;
 pub mod plot;
 pub mod probe;
 pub mod tradeoff;
 
 pub use fit::{LineFit, fit_line};
-pub use interval::wilson;
 pub use openloop::{Curve, OpenLoopConfig, Rollout, open_loop, rollout, start_rows, to_csv};
 pub use plot::write_chart;

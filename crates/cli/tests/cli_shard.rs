@@ -88,6 +88,9 @@ fn shards_merge_into_the_whole_evaluation() {
         "success_rate",
         "noop_success_rate",
         "random_success_rate",
+        "success_interval",
+        "noop_interval",
+        "random_interval",
         "seed",
     ] {
         assert_eq!(merged[key], whole[key], "{key}");

@@ -37,12 +37,30 @@ fn quick_suite_runs_end_to_end_and_resumes() {
         "## Relations",
         "## Time per stage",
         "(87)", // the paper's LeWM Two-Room figure beside ours
+        "| Fast-LeWM vs LeWM, McNemar p | ",
     ] {
         assert!(report.contains(section), "{section} missing from\n{report}");
     }
     let tables: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("tables.json")).unwrap()).unwrap();
     assert_eq!(tables["main"].as_array().unwrap().len(), 5);
+    // Each success cell carries its Wilson interval, and each env its paired test.
+    let lewm = &tables["main"][0]["per_env"][0][1];
+    let (lower, upper) = (
+        lewm["interval"]["lower"].as_f64().unwrap(),
+        lewm["interval"]["upper"].as_f64().unwrap(),
+    );
+    assert!(lower <= lewm["mean"].as_f64().unwrap() / 100.0 && upper >= lewm["mean"].as_f64().unwrap() / 100.0);
+    let row = format!(
+        "| LeWM | {:.0} [{:.0}, {:.0}] (87) |",
+        lewm["mean"].as_f64().unwrap(),
+        100.0 * lower,
+        100.0 * upper
+    );
+    assert!(report.contains(&row), "{row} missing from\n{report}");
+    let paired = tables["mcnemar"].as_array().unwrap();
+    assert_eq!(paired.len(), 2);
+    assert!(paired.iter().all(|t| (0.0..=1.0).contains(&t["p"].as_f64().unwrap())));
     assert_eq!(tables["ablation"].as_array().unwrap().len(), 4);
     for env in ["two-room", "reacher"] {
         assert!(out.join(format!("openloop/{env}/openloop.png")).is_file());

@@ -13,6 +13,7 @@ use fastlewm_infer::PlanningModel;
 
 use crate::PlanError;
 use crate::shard::Shard;
+use crate::stats::{Interval, McNemar, wilson95};
 
 /// Protocol settings; the defaults are LeWM's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -110,8 +111,87 @@ pub struct EvalReport {
     pub success_rate: f64,
     pub noop_success_rate: f64,
     pub random_success_rate: f64,
+    /// 95% Wilson intervals of the three rates (crate::stats), so that a reader sees how far
+    /// 50 episodes pin a rate down. Reports written before them load with [0, 1] until
+    /// [`EvalReport::recount`].
+    #[serde(default)]
+    pub success_interval: Interval,
+    #[serde(default)]
+    pub noop_interval: Interval,
+    #[serde(default)]
+    pub random_interval: Interval,
     pub timing: TimingReport,
+    /// Every evaluated episode in protocol order: what the rates are counted from and what
+    /// pairs two models' outcomes for [`mcnemar`].
     pub per_episode: Vec<EpisodeRecord>,
+}
+
+impl EvalReport {
+    /// Sets the episode and success counts, the rates and their intervals from `per_episode`,
+    /// their one source (a fresh evaluation, a merge of shards, a report read back from a
+    /// version that did not record the intervals).
+    pub fn recount(&mut self) {
+        let records = &self.per_episode;
+        let n = records.len();
+        let count = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count();
+        let (successes, noop, random) = (
+            count(|r| r.success),
+            count(|r| r.noop_success),
+            count(|r| r.random_success),
+        );
+        let rate = |k: usize| k as f64 / n.max(1) as f64;
+        self.episodes = n;
+        self.successes = successes;
+        self.success_rate = rate(successes);
+        self.noop_success_rate = rate(noop);
+        self.random_success_rate = rate(random);
+        self.success_interval = wilson95(successes, n);
+        self.noop_interval = wilson95(noop, n);
+        self.random_interval = wilson95(random, n);
+    }
+}
+
+/// The exact McNemar test of report `a` against report `b` (crate::stats::McNemar): `b`
+/// counts the episodes `a` solved and `b` did not, `c` the reverse. Only meaningful on the
+/// same episodes, so it refuses reports of other envs, seeds or start/goal rows (the reports
+/// do not name their dataset; its rows stand in for it). `names` say where the reports came
+/// from, for the errors.
+pub fn mcnemar(a: &EvalReport, b: &EvalReport, names: [&str; 2]) -> Result<McNemar, String> {
+    for (r, name) in [(a, names[0]), (b, names[1])] {
+        if r.per_episode.is_empty() {
+            return Err(format!("{name}: no per-episode outcomes, which the paired test needs"));
+        }
+    }
+    let protocol = |r: &EvalReport| {
+        format!(
+            "env {}, seed {}, {} of {} protocol episodes",
+            r.env, r.seed, r.episodes, r.protocol_episodes
+        )
+    };
+    if protocol(a) != protocol(b) {
+        return Err(format!(
+            "{} and {} are not the same episodes: {} against {}",
+            names[0],
+            names[1],
+            protocol(a),
+            protocol(b)
+        ));
+    }
+    let (mut wins, mut losses) = (0, 0);
+    for (x, y) in a.per_episode.iter().zip(&b.per_episode) {
+        if (x.episode, x.start_row, x.goal_row) != (y.episode, y.start_row, y.goal_row) {
+            return Err(format!(
+                "{} and {} are not the same episodes: episode {} runs rows {} -> {} in one, episode {} rows {} -> {} in the other",
+                names[0], names[1], x.episode, x.start_row, x.goal_row, y.episode, y.start_row, y.goal_row
+            ));
+        }
+        match (x.success, y.success) {
+            (true, false) => wins += 1,
+            (false, true) => losses += 1,
+            _ => {}
+        }
+    }
+    Ok(McNemar::exact(wins, losses))
 }
 
 impl TimingReport {
@@ -135,19 +215,6 @@ impl TimingReport {
             candidates_per_plan: candidates / per,
         }
     }
-}
-
-/// `(successes, success rate, do-nothing rate, random rate)` of evaluated episodes.
-pub fn rates(records: &[EpisodeRecord]) -> (usize, f64, f64, f64) {
-    let n = records.len().max(1) as f64;
-    let count = |f: fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count();
-    let successes = count(|r| r.success);
-    (
-        successes,
-        successes as f64 / n,
-        count(|r| r.noop_success) as f64 / n,
-        count(|r| r.random_success) as f64 / n,
-    )
 }
 
 fn default_planner() -> String {
@@ -267,10 +334,8 @@ pub fn evaluate(
         let last_plan = out.timing.total.as_secs_f64() / out.timing.plans.max(1) as f64;
         progress(records.len(), successes, last_plan);
     }
-    let n = records.len();
     let names = model.names();
-    let (successes, success_rate, noop_success_rate, random_success_rate) = rates(&records);
-    Ok(EvalReport {
+    let mut report = EvalReport {
         env: ds.meta.env.clone(),
         model: names.0.to_string(),
         variant: names.1.to_string(),
@@ -284,11 +349,15 @@ pub fn evaluate(
         seed: cfg.seed,
         protocol_episodes: pairs.len(),
         shard: cfg.shard,
-        episodes: n,
-        successes,
-        success_rate,
-        noop_success_rate,
-        random_success_rate,
+        // Counted by `recount` below.
+        episodes: 0,
+        successes: 0,
+        success_rate: 0.0,
+        noop_success_rate: 0.0,
+        random_success_rate: 0.0,
+        success_interval: Interval::default(),
+        noop_interval: Interval::default(),
+        random_interval: Interval::default(),
         timing: TimingReport::from_totals(
             timing.dynamics.as_secs_f64(),
             timing.total.as_secs_f64(),
@@ -297,17 +366,20 @@ pub fn evaluate(
             timing.candidates as f64,
         ),
         per_episode: records,
-    })
+    };
+    report.recount();
+    Ok(report)
 }
 
-/// A Markdown table of several reports (one row per report).
+/// A Markdown table of several reports (one row per report); each rate with its 95% Wilson
+/// interval in percent, `21/50: 42.0% [29.4, 55.8]`.
 pub fn markdown_table(reports: &[EvalReport]) -> String {
     let mut s = String::from(
-        "| env | model | variant | planner | beta | success | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | model | variant | planner | beta | success [95% Wilson] | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {}/{} ({:.0}%) | {:.0}% | {:.0}% | {} | {:.0} | {:.3} | {:.3} |\n",
+            "| {} | {} | {} | {} | {} | {}/{}: {:.1}% {} | {:.1}% {} | {:.1}% {} | {} | {:.0} | {:.3} | {:.3} |\n",
             r.env,
             r.model,
             r.variant,
@@ -316,8 +388,11 @@ pub fn markdown_table(reports: &[EvalReport]) -> String {
             r.successes,
             r.episodes,
             100.0 * r.success_rate,
+            r.success_interval,
             100.0 * r.noop_success_rate,
+            r.noop_interval,
             100.0 * r.random_success_rate,
+            r.random_interval,
             r.timing.model_calls_per_candidate,
             r.timing.candidates_per_plan,
             r.timing.dynamics_per_plan_s,

@@ -9,7 +9,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{EvalReport, TimingReport, rates};
+use crate::eval::{EvalReport, TimingReport};
 
 /// One part of a split evaluation: `index` of `count`, 1-based.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -117,14 +117,8 @@ pub fn merge(reports: &[EvalReport], names: &[String]) -> Result<EvalReport, Str
         .iter()
         .map(|r| r.timing.candidates_per_plan * r.timing.plans as f64)
         .sum();
-    let (successes, success_rate, noop_success_rate, random_success_rate) = rates(&episodes);
-    Ok(EvalReport {
+    let mut merged = EvalReport {
         shard: None,
-        episodes: total,
-        successes,
-        success_rate,
-        noop_success_rate,
-        random_success_rate,
         timing: TimingReport::from_totals(
             dynamics_s,
             cem_s,
@@ -134,5 +128,8 @@ pub fn merge(reports: &[EvalReport], names: &[String]) -> Result<EvalReport, Str
         ),
         per_episode: episodes,
         ..first.clone()
-    })
+    };
+    // The counts, rates and intervals of the whole protocol, not of the first shard.
+    merged.recount();
+    Ok(merged)
 }

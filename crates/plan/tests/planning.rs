@@ -72,12 +72,65 @@ fn a_perfect_model_solves_the_protocol_far_above_do_nothing() {
         "success_rate",
         "noop_success_rate",
         "random_success_rate",
+        "success_interval",
+        "noop_interval",
+        "random_interval",
         "timing",
         "per_episode",
     ] {
         assert!(json.get(key).is_some(), "{key}");
     }
-    assert!(markdown_table(&[report]).contains("| two-room | exact | full |"));
+    // Every rate is printed with its 95% Wilson interval.
+    let k = report.successes;
+    assert_eq!(report.success_interval, wilson95(k, 20));
+    let table = markdown_table(std::slice::from_ref(&report));
+    let cell = format!("| {k}/20: {:.1}% {} |", 100.0 * report.success_rate, wilson95(k, 20));
+    assert!(
+        table.contains("| two-room | exact | full |") && table.contains(&cell),
+        "{cell} not in\n{table}"
+    );
+    let noop = report.per_episode.iter().filter(|r| r.noop_success).count();
+    assert!(table.contains(&format!(" {} |", wilson95(noop, 20))), "{table}");
+
+    // A report written before the intervals still loads, and recounting fills them in.
+    let mut old = json.clone();
+    for key in ["success_interval", "noop_interval", "random_interval"] {
+        old.as_object_mut().unwrap().remove(key);
+    }
+    let mut old: EvalReport = serde_json::from_value(old).unwrap();
+    assert_eq!(old.success_interval, Interval { lower: 0.0, upper: 1.0 });
+    old.recount();
+    assert_eq!(serde_json::to_value(&old).unwrap(), json);
+
+    // The paired test: a report against itself has no discordant episode.
+    let same = mcnemar(&report, &report, ["a.json", "b.json"]).unwrap();
+    assert_eq!((same.b, same.c, same.p), (0, 0, 1.0));
+    // Flipping outcomes counts them as discordant, each way.
+    let mut other = report.clone();
+    let flips: Vec<usize> = (0..other.per_episode.len()).filter(|i| i % 4 == 0).collect();
+    for &i in &flips {
+        other.per_episode[i].success = !other.per_episode[i].success;
+    }
+    let t = mcnemar(&report, &other, ["a.json", "b.json"]).unwrap();
+    let won = flips.iter().filter(|&&i| report.per_episode[i].success).count();
+    assert_eq!((t.b, t.c), (won, flips.len() - won));
+    assert_eq!(t, McNemar::exact(won, flips.len() - won));
+    // Other episodes, or none recorded, are refused in one line naming the file.
+    let mut reseeded = report.clone();
+    reseeded.seed = 7;
+    let e = mcnemar(&report, &reseeded, ["a.json", "b.json"]).unwrap_err();
+    assert!(
+        e.contains("a.json and b.json are not the same episodes") && !e.contains('\n'),
+        "{e}"
+    );
+    let mut moved = report.clone();
+    moved.per_episode[3].start_row += 1;
+    let e = mcnemar(&report, &moved, ["a.json", "b.json"]).unwrap_err();
+    assert!(e.contains("episode 3 runs rows"), "{e}");
+    let mut bare = report.clone();
+    bare.per_episode.clear();
+    let e = mcnemar(&report, &bare, ["a.json", "b.json"]).unwrap_err();
+    assert!(e.starts_with("b.json: no per-episode outcomes"), "{e}");
 }
 
 #[test]
@@ -162,6 +215,11 @@ fn shards_merge_into_the_unsharded_evaluation() {
         );
         assert_eq!(merged.success_rate, whole.success_rate);
         assert_eq!(merged.noop_success_rate, whole.noop_success_rate);
+        // The intervals are the whole protocol's, not the first shard's.
+        assert_eq!(
+            (merged.success_interval, merged.noop_interval, merged.random_interval),
+            (whole.success_interval, whole.noop_interval, whole.random_interval)
+        );
         assert_eq!(merged.timing.plans, whole.timing.plans);
     }
     let err = merge(&shards[..2], &names[..2]).unwrap_err();

@@ -144,11 +144,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let (mean, sd) = mean_sd(&rates);
     let noop: Vec<f64> = reports.iter().map(|r| 100.0 * r.noop_success_rate).collect();
     let (noop_mean, noop_sd) = mean_sd(&noop);
+    // Every seed's episodes together: the interval of the rate over all of them.
+    let (successes, episodes) = reports
+        .iter()
+        .fold((0, 0), |t, r| (t.0 + r.successes, t.1 + r.episodes));
     println!(
-        "success over seeds {:?}: {mean:.1} ± {sd:.1}% (min {:.0}, max {:.0}); do-nothing {noop_mean:.1} ± {noop_sd:.1}%",
+        "success over seeds {:?}: {mean:.1} ± {sd:.1}% (min {:.0}, max {:.0}; pooled {successes}/{episodes} {}); do-nothing {noop_mean:.1} ± {noop_sd:.1}%",
         a.seeds,
         rates.iter().copied().fold(f64::INFINITY, f64::min),
-        rates.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        rates.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        fastlewm_plan::wilson95(successes, episodes)
     );
     if let Some(out) = &a.out {
         write_json(out, &reports)?;

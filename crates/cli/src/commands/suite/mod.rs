@@ -434,8 +434,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Reads an eval report written by an eval stage.
+/// Reads an eval report written by an eval stage, its intervals recounted (a stage finished
+/// by an earlier version is not redone for them).
 pub fn read_report(path: &Path) -> anyhow::Result<fastlewm_plan::EvalReport> {
     let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    let mut report: fastlewm_plan::EvalReport =
+        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    report.recount();
+    Ok(report)
 }

@@ -8,7 +8,6 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use fastlewm_analysis::tradeoff::{Point, Series, write_tradeoff};
-use fastlewm_analysis::wilson;
 use fastlewm_train::RunDir;
 
 use super::stage::Stage;
@@ -196,7 +195,7 @@ pub fn section(a: &Args, r: &Recipe, l: &Layout) -> anyhow::Result<String> {
             }
             let mut series: Vec<Series> = Vec::new();
             for (i, (label, rep)) in found.iter().enumerate() {
-                let (lo, hi) = wilson(rep.successes, rep.episodes);
+                let (lo, hi) = (rep.success_interval.lower, rep.success_interval.upper);
                 rows += 1;
                 // Reports written before the count was recorded: the main CEM's is its budget.
                 let candidates = match rep.timing.candidates_per_plan {

@@ -6,7 +6,8 @@
 use std::fmt::Write;
 
 use fastlewm_data::Dataset;
-use fastlewm_plan::EvalReport;
+use fastlewm_plan::eval::EpisodeRecord;
+use fastlewm_plan::{EvalReport, Interval, McNemar, mcnemar, wilson95};
 use serde::Serialize;
 
 use super::paper;
@@ -19,6 +20,9 @@ pub struct Cell {
     /// Over seeds; NaN (serialised as null) for the average over envs.
     pub sd: f64,
     pub seeds: usize,
+    /// The 95% Wilson interval (as a fraction) of the seeds' episodes pooled; none for the
+    /// average over envs.
+    pub interval: Option<Interval>,
 }
 
 fn cell(values: &[f64]) -> Option<Cell> {
@@ -30,15 +34,21 @@ fn cell(values: &[f64]) -> Option<Cell> {
         mean,
         sd,
         seeds: values.len(),
+        interval: None,
     })
 }
 
 fn show(c: Option<Cell>) -> String {
+    let interval = |c: &Cell| {
+        c.interval.map_or(String::new(), |i| {
+            format!(" [{:.0}, {:.0}]", 100.0 * i.lower, 100.0 * i.upper)
+        })
+    };
     match c {
         None => "–".into(),
         Some(c) if c.sd.is_nan() => format!("{:.1}", c.mean),
-        Some(c) if c.seeds > 1 => format!("{:.1} ± {:.1}", c.mean, c.sd),
-        Some(c) => format!("{:.0}", c.mean),
+        Some(c) if c.seeds > 1 => format!("{:.1} ± {:.1}{}", c.mean, c.sd, interval(&c)),
+        Some(c) => format!("{:.0}{}", c.mean, interval(&c)),
     }
 }
 
@@ -57,9 +67,63 @@ fn reports(l: &Layout, r: &Recipe, env: &str, row: &str) -> Vec<EvalReport> {
         .collect()
 }
 
-fn success(l: &Layout, r: &Recipe, env: &str, row: &str, f: fn(&EvalReport) -> f64) -> Option<Cell> {
-    let v: Vec<f64> = reports(l, r, env, row).iter().map(|e| 100.0 * f(e)).collect();
-    cell(&v)
+/// The success (%) of `row` on `env` by the per-episode outcome `solved` (the model's, the
+/// do-nothing or the random policy's), over the seeds, with the pooled interval.
+fn success(l: &Layout, r: &Recipe, env: &str, row: &str, solved: fn(&EpisodeRecord) -> bool) -> Option<Cell> {
+    let reports = reports(l, r, env, row);
+    let counts: Vec<(usize, usize)> = reports
+        .iter()
+        .map(|e| (e.per_episode.iter().filter(|x| solved(x)).count(), e.per_episode.len()))
+        .collect();
+    let v: Vec<f64> = counts
+        .iter()
+        .map(|&(k, n)| 100.0 * k as f64 / n.max(1) as f64)
+        .collect();
+    let (k, n) = counts.iter().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    cell(&v).map(|c| Cell {
+        interval: Some(wilson95(k, n)),
+        ..c
+    })
+}
+
+/// The exact McNemar test of Fast-LeWM against LeWM on `env`, their episodes paired within
+/// each seed and the discordant counts summed over the seeds both have finished; `None`
+/// before any, the reason when the reports do not pair.
+fn paired(l: &Layout, r: &Recipe, env: &str) -> Option<Result<McNemar, String>> {
+    let (mut b, mut c, mut any) = (0, 0, false);
+    for &s in &r.seeds {
+        let (fast, lewm) = (l.eval(env, "fast-lewm", s), l.eval(env, "lewm", s));
+        let (Ok(f), Ok(m)) = (read_report(&fast), read_report(&lewm)) else {
+            continue;
+        };
+        let names = [fast.display().to_string(), lewm.display().to_string()];
+        match mcnemar(&f, &m, [&names[0], &names[1]]) {
+            Ok(t) => (b, c, any) = (b + t.b, c + t.c, true),
+            Err(e) => return Some(Err(e)),
+        }
+    }
+    any.then(|| Ok(McNemar::exact(b, c)))
+}
+
+/// A p-value to the precision a reader acts on.
+fn show_p(t: &McNemar) -> String {
+    let p = if t.p < 0.001 {
+        "< 0.001".to_string()
+    } else {
+        format!("{:.3}", t.p)
+    };
+    format!("{p} (b {}, c {})", t.b, t.c)
+}
+
+/// One env's paired test in `tables.json`.
+#[derive(Serialize)]
+struct PairedRow {
+    env: String,
+    /// Fast-LeWM solved, LeWM did not (episodes, over the seeds).
+    b: usize,
+    /// LeWM solved, Fast-LeWM did not.
+    c: usize,
+    p: f64,
 }
 
 #[derive(Serialize)]
@@ -218,21 +282,22 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
             );
         }
     }
-    md += "\nCells: our success rate in % (mean ± sd over seeds when several), the paper's (docs/model.md §7) in brackets. \
-           Our datasets, preset and training budget are this machine's, so absolute numbers differ; the relations are what should hold.\n\n";
+    md += "\nCells: our success rate in % (mean ± sd over seeds when several) with the 95% Wilson interval of all its episodes \
+           in square brackets, the paper's (docs/model.md §7) in parentheses. \
+           Our datasets, preset and training budget are this machine's, so absolute numbers differ; the relations are what should hold. \
+           \"McNemar p\": the exact two-sided McNemar test of Fast-LeWM against LeWM on the same episodes \
+           (b: episodes only Fast-LeWM solved, c: only LeWM, summed over the seeds); a small p says the two differ beyond chance.\n\n";
 
     let main = vec![
-        table_row("LeWM", envs, |e| success(l, r, e, "lewm", |x| x.success_rate)),
-        table_row("Fast-LeWM", envs, |e| success(l, r, e, "fast-lewm", |x| x.success_rate)),
+        table_row("LeWM", envs, |e| success(l, r, e, "lewm", |x| x.success)),
+        table_row("Fast-LeWM", envs, |e| success(l, r, e, "fast-lewm", |x| x.success)),
         table_row("Fast-LeWM + self-consistency", envs, |e| {
-            success(l, r, e, "fast-lewm-sc", |x| x.success_rate)
+            success(l, r, e, "fast-lewm-sc", |x| x.success)
         }),
         table_row("do-nothing", envs, |e| {
-            success(l, r, e, "fast-lewm", |x| x.noop_success_rate)
+            success(l, r, e, "fast-lewm", |x| x.noop_success)
         }),
-        table_row("random", envs, |e| {
-            success(l, r, e, "fast-lewm", |x| x.random_success_rate)
-        }),
+        table_row("random", envs, |e| success(l, r, e, "fast-lewm", |x| x.random_success)),
     ];
     md += "## Main results (success %)\n\n";
     md += &markdown(
@@ -247,6 +312,31 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
             None,
         ],
     );
+    let mut mcnemar_rows = Vec::new();
+    let mut unpaired = Vec::new();
+    let cells: Vec<String> = envs
+        .iter()
+        .map(|env| match paired(l, r, env) {
+            None => "–".into(),
+            Some(Ok(t)) => {
+                mcnemar_rows.push(PairedRow {
+                    env: env.clone(),
+                    b: t.b,
+                    c: t.c,
+                    p: t.p,
+                });
+                show_p(&t)
+            }
+            Some(Err(e)) => {
+                unpaired.push(e);
+                "not paired".into()
+            }
+        })
+        .collect();
+    let _ = writeln!(md, "| Fast-LeWM vs LeWM, McNemar p | {} | |", cells.join(" | "));
+    for e in unpaired {
+        let _ = writeln!(md, "\nNot paired: {e}");
+    }
 
     let mut ablation = Vec::new();
     if ablations {
@@ -258,7 +348,7 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         ];
         ablation = labels
             .iter()
-            .map(|(label, key)| table_row(label, envs, |e| success(l, r, e, key, |x| x.success_rate)))
+            .map(|(label, key)| table_row(label, envs, |e| success(l, r, e, key, |x| x.success)))
             .collect();
         md += "\n## Ablation (success %)\n\n";
         md += &markdown(
@@ -411,6 +501,8 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
     struct Tables<'a> {
         recipe: &'a Recipe,
         main: Vec<Row>,
+        /// Fast-LeWM against LeWM per env (exact McNemar).
+        mcnemar: Vec<PairedRow>,
         ablation: Vec<Row>,
         efficiency: Vec<EfficiencyRow>,
         openloop: Vec<OpenLoopRow>,
@@ -421,6 +513,7 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         &Tables {
             recipe: r,
             main,
+            mcnemar: mcnemar_rows,
             ablation,
             efficiency,
             openloop,
