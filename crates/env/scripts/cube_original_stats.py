@@ -5,8 +5,11 @@ driven by OGBench's `CubeMarkovOracle` with the action noise of stable-worldmode
 [xi, xi, xi, 3 xi, 10 xi], clipped; a new target when a subtask is done), each episode ending at
 the env's own `terminated` (success) or after 200 steps, as fastlewm's `collect` ends them;
 with `full`, every episode runs all 200 steps (OGBench's own collection, `collect --full-length`).
+With `ogbench`, OGBench's own `cube-single-v0` replaces stable-worldmodel's port: its
+`set_new_target` draws a fresh target after each placement, where the port reuses the goal its
+reset drew (fastlewm's policies `oracle` and `oracle-swm`).
 
-    python cube_original_stats.py EPISODES SEED [full]
+    python cube_original_stats.py EPISODES SEED [full] [ogbench]
 
 Prints one JSON object: episodes, rows (frames: steps + 1 per episode), the share of episodes
 that end in success, and the do-nothing share of the evaluation protocol's pairs (start row with
@@ -31,8 +34,13 @@ STEPS = 200
 
 def main():
     episodes, seed = int(sys.argv[1]), int(sys.argv[2])
-    full = sys.argv[3:] == ["full"]
-    env = gym.make("swm/OGBCube-v0", env_type="single", mode="data_collection").unwrapped
+    full = "full" in sys.argv[3:]
+    if "ogbench" in sys.argv[3:]:
+        import ogbench  # noqa: F401  (registers cube-single-v0)
+
+        env = gym.make("cube-single-v0", mode="data_collection").unwrapped
+    else:
+        env = gym.make("swm/OGBCube-v0", env_type="single", mode="data_collection").unwrapped
     rng = np.random.default_rng(seed)
     np.random.seed(seed)  # the oracle's final poses use numpy's global generator
     oracle = CubeMarkovOracle(env=env, min_norm=0.4)
@@ -71,6 +79,7 @@ def main():
             {
                 "episodes": episodes,
                 "full_length": full,
+                "env": env.spec.id if env.spec else "?",
                 "rows": int(sum(lens)),
                 "success_share": successes / episodes,
                 "pairs": pairs,

@@ -35,7 +35,11 @@ def make_env(size):
     import gymnasium as gym
     import stable_worldmodel  # noqa: F401
 
-    return gym.make("swm/OGBCube-v0", env_type="single", width=size, height=size).unwrapped
+    # Data-collection mode: its reset places the cube and target from the variations (task mode
+    # draws a task and takes unseeded random steps).
+    return gym.make(
+        "swm/OGBCube-v0", env_type="single", mode="data_collection", width=size, height=size
+    ).unwrapped
 
 
 def set_state(env, frame):
@@ -60,19 +64,36 @@ def save(env, out_dir, k, size):
         f.write(img.tobytes())
 
 
+def variations(rng):
+    """The cube's start and goal, drawn here from the seed: stable-worldmodel's reset draws its
+    default variations from a freshly entropy-seeded generator (`reset_variation_space` seeds
+    with None), so a seed alone does not fix the scene."""
+    import numpy as np
+
+    lo, hi = np.array([0.3, -0.3]), np.array([0.55, 0.3])
+    return {
+        "cube.start_position": rng.uniform(lo, hi, size=(1, 2)),
+        "cube.start_yaw": rng.uniform(0.0, 2 * np.pi, size=(1,)),
+        "cube.goal_position": rng.uniform(lo, hi, size=(1, 2)),
+        "cube.goal_yaw": rng.uniform(0.0, 2 * np.pi, size=(1,)),
+    }
+
+
 def main():
     import numpy as np
 
     out_dir = sys.argv[1]
-    seeds = [int(s) for s in sys.argv[2:]] or [0, 1, 2]
+    seeds = [int(s) for s in sys.argv[2:]] or [0, 1, 2, 3, 4, 5]
     os.makedirs(out_dir, exist_ok=True)
     # One renderer at a time: a second env's GL context, made while the first one's lives,
     # garbles the first one's later frames (seen with EGL).
     env = make_env(224)
     frames = []
     for seed in seeds:
-        env.reset(seed=seed)
         rng = np.random.default_rng(seed)
+        # Its reset does not pass the seed on to gymnasium, which would seed the arm's yaw draw.
+        env.np_random = np.random.default_rng(seed + 1)
+        env.reset(options={"variation_values": variations(rng)})
         for steps in (0, 30):
             for _ in range(steps):
                 env.step(rng.uniform(-1.0, 1.0, size=5))

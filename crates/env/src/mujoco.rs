@@ -31,6 +31,7 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
 pub fn make_policy(env: &str, policy: &str, seed: u64) -> Option<Box<dyn Policy>> {
     match (env, policy) {
         ("cube", "oracle") => Some(Box::new(cube_oracle::CubeMjOracle::new(seed))),
+        ("cube", "oracle-swm") => Some(Box::new(cube_oracle::CubeMjOracle::swm(seed))),
         _ => None,
     }
 }

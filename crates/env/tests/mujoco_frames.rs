@@ -1,6 +1,6 @@
 //! fastlewm's CPU rasteriser for MuJoCo scenes (`crates/env/src/mujoco/render/`) against
 //! MuJoCo's own OpenGL renderer: stable-worldmodel's `swm/OGBCube-v0` renders camera
-//! `front_pixels` at 224x224 and 64x64 (`scripts/mujoco_frames.py`, 6 states: 3 seeds, at the
+//! `front_pixels` at 224x224 and 64x64 (`scripts/mujoco_frames.py`, 12 states: 6 seeds, at the
 //! reset and after 30 random actions); we set the same qpos, qvel, mocap poses and geom rgba
 //! in the exported scene, run `mj_forward`, draw, and compare: the mean absolute difference per
 //! channel, and the centroid of the cube's pixels. The measured numbers are printed.

@@ -198,12 +198,7 @@ fn mujoco_cube_replays_in_stable_worldmodel() {
     for (p, theirs) in played.iter().zip(out["episodes"].as_array().unwrap()) {
         let t_states: Vec<Vec<f64>> = theirs["states"].as_array().unwrap().iter().map(floats).collect();
         let t_ctrl: Vec<Vec<f64>> = theirs["controls"].as_array().unwrap().iter().map(floats).collect();
-        let t_contact: Vec<f64> = theirs["contacts"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .flat_map(floats)
-            .collect();
+        let t_contact: Vec<f64> = theirs["contacts"].as_array().unwrap().iter().flat_map(floats).collect();
         assert_eq!(t_states.len(), p.2.len());
         for (a, b) in p.2.iter().zip(&t_states) {
             worst_state = a.iter().zip(b).fold(worst_state, |w, (x, y)| w.max((x - y).abs()));

@@ -6,7 +6,10 @@
 //! subtask is done once there (or after 200 steps), and the next target is drawn as
 //! `set_new_target` draws it. The first target is the env's own (the marker in the state), as
 //! in the original, where the reset sets the target the oracle then pursues; later targets
-//! are the oracle's, since a policy here only reads the env. Per episode a noise scale
+//! are the oracle's, since a policy here only reads the env: fresh ones, as OGBench's
+//! `set_new_target` draws them (policy `oracle`), or the episode's first target again, as
+//! stable-worldmodel's port does (its `set_new_target` reuses the goal its reset drew, so after
+//! the first placement the cube stays where it is; policy `oracle-swm`). Per episode a noise scale
 //! xi ~ U(0, 0.1) is drawn; every action gets Gaussian noise of standard deviations
 //! [xi, xi, xi, 3 xi, 10 xi] and is clipped to [-1, 1].
 
@@ -64,12 +67,25 @@ pub struct CubeMjOracle {
     final_pos: [f64; 3],
     final_yaw: f64,
     step: usize,
+    /// Later subtasks reuse the first target (stable-worldmodel's `set_new_target`).
+    repeat_target: bool,
+    first_target: ([f64; 3], f64),
     /// Completed subtasks this episode (for measurements).
     pub placements: usize,
 }
 
 impl CubeMjOracle {
+    /// OGBench's oracle: a fresh target after each placement.
     pub fn new(seed: u64) -> Self {
+        Self::with_targets(seed, false)
+    }
+
+    /// stable-worldmodel's data policy: every later subtask has the episode's first target.
+    pub fn swm(seed: u64) -> Self {
+        Self::with_targets(seed, true)
+    }
+
+    fn with_targets(seed: u64, repeat_target: bool) -> Self {
         CubeMjOracle {
             rng: ChaCha8Rng::seed_from_u64(seed),
             xi: 0.0,
@@ -78,6 +94,8 @@ impl CubeMjOracle {
             final_pos: [0.425, 0.0, 0.275],
             final_yaw: 0.0,
             step: 0,
+            repeat_target,
+            first_target: ([0.425, 0.0, CUBE_Z], 0.0),
             placements: 0,
         }
     }
@@ -104,6 +122,11 @@ impl CubeMjOracle {
     /// `set_new_target` of a single cube: xy uniform in the target box, on the table, a
     /// uniform yaw.
     fn new_target(&mut self) {
+        if self.repeat_target {
+            let (target, yaw) = self.first_target;
+            self.begin_subtask(target, yaw);
+            return;
+        }
         let x = self.rng.random_range(OBJECT_BOX[0][0]..OBJECT_BOX[1][0]);
         let y = self.rng.random_range(OBJECT_BOX[0][1]..OBJECT_BOX[1][1]);
         let yaw = self.rng.random_range(0.0..2.0 * PI);
@@ -194,7 +217,9 @@ impl Policy for CubeMjOracle {
         if s.len() == STATE_DIM {
             let f = |i: usize| s[i] as f64;
             let quat = So3(std::array::from_fn(|i| f(TARGET + 3 + i)));
-            self.begin_subtask([f(TARGET), f(TARGET + 1), f(TARGET + 2)], quat.yaw());
+            self.first_target = ([f(TARGET), f(TARGET + 1), f(TARGET + 2)], quat.yaw());
+            let (target, yaw) = self.first_target;
+            self.begin_subtask(target, yaw);
         } else {
             self.new_target();
         }
