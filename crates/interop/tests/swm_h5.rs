@@ -197,8 +197,11 @@ fn export_then_import_gives_identical_columns() {
         assert_eq!((a.dtype, &a.shape), (b.dtype, &b.shape), "{c}");
         assert!(a.bytes() == b.bytes(), "{c} differs");
     }
+    // An import names no fastlewm simulator; everything else but the policy and seed survives.
+    assert_eq!(back.meta.simulator, fastlewm_data::IMPORTED);
     let (mut m0, mut m1) = (ds.meta.clone(), back.meta.clone());
     (m0.policy, m1.policy, m0.seed, m1.seed) = (String::new(), String::new(), 0, 0);
+    m1.simulator = m0.simulator.clone();
     assert_eq!(m0, m1);
 }
 
