@@ -180,9 +180,13 @@ pub fn resting_cube(xy: [f64; 2], yaw: f64) -> CubeBody {
 
 /// The cube's centre within [`SUCCESS_RADIUS`] of the goal's (orientation ignored).
 pub fn cube_success(state: &[f32], goal: &[f32]) -> bool {
-    let d2: f64 = (CUBE_POS..CUBE_POS + 3)
-        .map(|i| (state[i] as f64 - goal[i] as f64).powi(2))
-        .sum();
+    cube_within_radius(state, goal, CUBE_POS)
+}
+
+/// OGBench's success test on two state vectors whose cube centre starts at `at` (shared with
+/// the MuJoCo Cube, whose state lays the cube out elsewhere).
+pub fn cube_within_radius(state: &[f32], goal: &[f32], at: usize) -> bool {
+    let d2: f64 = (at..at + 3).map(|i| (state[i] as f64 - goal[i] as f64).powi(2)).sum();
     d2.sqrt() <= SUCCESS_RADIUS
 }
 

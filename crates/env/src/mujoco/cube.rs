@@ -37,8 +37,9 @@ pub const SCENE: &str = "cube-single";
 pub const PHYSICS_STEPS: usize = 25;
 /// Steps per collected episode.
 pub const EPISODE_STEPS: usize = 200;
-/// Success radius (m) between the cube's centre and the target's.
-pub const SUCCESS_RADIUS: f64 = 0.04;
+/// Success radius (m) between the cube's centre and the target's (the same test as the
+/// native Cube's).
+pub const SUCCESS_RADIUS: f64 = crate::cube::SUCCESS_RADIUS;
 /// The action's scale: metres per unit of position, radians per unit of yaw, opening per unit.
 pub const ACTION_RANGE: [f64; 5] = [0.05, 0.05, 0.05, 0.3, 1.0];
 /// Where the pinch point may be commanded (m): `[min, max]`.
@@ -369,10 +370,7 @@ impl CubeMj {
 
 /// The cube's centre within [`SUCCESS_RADIUS`] of the goal state's cube (orientation ignored).
 pub fn cube_success(state: &[f32], goal: &[f32]) -> bool {
-    let d2: f64 = (CUBE_POS..CUBE_POS + 3)
-        .map(|i| (state[i] as f64 - goal[i] as f64).powi(2))
-        .sum();
-    d2.sqrt() <= SUCCESS_RADIUS
+    crate::cube::cube_within_radius(state, goal, CUBE_POS)
 }
 
 impl Env for CubeMj {
