@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use fastlewm_data::{Dataset, EvalPair, eval_pairs};
+use fastlewm_data::{Dataset, EvalPair, Starts, eval_pairs_of};
 use fastlewm_env::{Env, make_env};
 
 use crate::mpc::{Goal, PlanTiming, Planner, run_episode};
@@ -29,6 +29,13 @@ pub struct EvalConfig {
     /// in the whole protocol.
     #[serde(default)]
     pub shard: Option<Shard>,
+    /// Which episodes the starts come from (the report records it).
+    #[serde(default)]
+    pub starts: Starts,
+    /// The episode ids `starts` resolved to for this run and dataset (`None`: all); resolving
+    /// needs the run's split, so the caller does it (fastlewm_train::start_episodes).
+    #[serde(default)]
+    pub start_episodes: Option<Vec<usize>>,
 }
 
 impl Default for EvalConfig {
@@ -39,6 +46,8 @@ impl Default for EvalConfig {
             budget: 50,
             plan_seed: 0,
             shard: None,
+            starts: Starts::All,
+            start_episodes: None,
         }
     }
 }
@@ -100,6 +109,13 @@ pub struct EvalReport {
     /// Seed of the start-row draw.
     #[serde(default)]
     pub seed: u64,
+    /// The episodes the starts were drawn from: `all` (LeWM's protocol as written; reports
+    /// before this field), `train` (those the model trained on) or `held-out`.
+    #[serde(default)]
+    pub starts: Starts,
+    /// How many episodes the starts were drawn from.
+    #[serde(default)]
+    pub start_episodes: usize,
     /// Episodes of the whole protocol; `episodes` of a shard's report is its own share.
     #[serde(default)]
     pub protocol_episodes: usize,
@@ -287,7 +303,7 @@ pub fn evaluate(
             model.image_size()
         )));
     }
-    let pairs = eval_pairs(ds, cfg.episodes, cfg.seed)?;
+    let pairs = eval_pairs_of(ds, cfg.start_episodes.as_deref(), cfg.episodes, cfg.seed)?;
     if let Some(shard) = cfg.shard
         && !(0..pairs.len()).any(|i| shard.holds(i))
     {
@@ -347,6 +363,8 @@ pub fn evaluate(
         beta: planner.beta,
         consistency_blocks: planner.hops.clone(),
         seed: cfg.seed,
+        starts: cfg.starts,
+        start_episodes: cfg.start_episodes.as_ref().map_or(ds.episodes(), Vec::len),
         protocol_episodes: pairs.len(),
         shard: cfg.shard,
         // Counted by `recount` below.
@@ -375,14 +393,16 @@ pub fn evaluate(
 /// interval in percent, `21/50: 42.0% [29.4, 55.8]`.
 pub fn markdown_table(reports: &[EvalReport]) -> String {
     let mut s = String::from(
-        "| env | model | variant | planner | beta | success [95% Wilson] | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | model | variant | starts | planner | beta | success [95% Wilson] | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {}/{}: {:.1}% {} | {:.1}% {} | {:.1}% {} | {} | {:.0} | {:.3} | {:.3} |\n",
+            "| {} | {} | {} | {} ({} ep.) | {} | {} | {}/{}: {:.1}% {} | {:.1}% {} | {:.1}% {} | {} | {:.0} | {:.3} | {:.3} |\n",
             r.env,
             r.model,
             r.variant,
+            r.starts,
+            r.start_episodes,
             r.planner,
             r.beta,
             r.successes,

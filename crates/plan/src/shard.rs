@@ -52,7 +52,7 @@ impl std::fmt::Display for Shard {
 /// What must agree between shards of one evaluation, as text for the error message.
 fn identity(r: &EvalReport) -> String {
     format!(
-        "env {}, model {}/{}, planner {} {}, receding {}, beta {}, hops {:?}, seed {}, {} protocol episodes",
+        "env {}, model {}/{}, planner {} {}, receding {}, beta {}, hops {:?}, seed {}, starts {} ({} episodes), {} protocol episodes",
         r.env,
         r.model,
         r.variant,
@@ -62,6 +62,8 @@ fn identity(r: &EvalReport) -> String {
         r.beta,
         r.consistency_blocks,
         r.seed,
+        r.starts,
+        r.start_episodes,
         r.protocol_episodes
     )
 }

@@ -252,3 +252,38 @@ fn shards_merge_into_the_unsharded_evaluation() {
         assert!(bad.parse::<Shard>().is_err(), "{bad}");
     }
 }
+
+#[test]
+fn held_out_starts_come_only_from_the_chosen_episodes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = dataset(tmp.path());
+    let stats = ds.action_stats().unwrap();
+    let cem = CemConfig {
+        samples: 20,
+        iterations: 2,
+        elites: 4,
+        ..Default::default()
+    };
+    let planner = Planner::cem(cem, 0.0, 5, stats.clone());
+    let (train, held_out) = fastlewm_data::split_episodes(ds.episodes(), 0.2, 0);
+    let mut model = ExactTwoRoom::new(stats, 64);
+    let cfg = EvalConfig {
+        episodes: 6,
+        starts: fastlewm_data::Starts::HeldOut,
+        start_episodes: Some(held_out.clone()),
+        ..Default::default()
+    };
+    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, |_, _, _| {}).unwrap();
+    assert_eq!((report.starts, report.start_episodes), (fastlewm_data::Starts::HeldOut, held_out.len()));
+    for r in &report.per_episode {
+        let ep = ds.ep_idx()[r.start_row] as usize;
+        assert!(held_out.contains(&ep) && !train.contains(&ep), "start row {} of episode {ep}", r.start_row);
+    }
+    let json = serde_json::to_value(&report).unwrap();
+    assert_eq!(json["starts"], "held-out");
+    // A report from before `starts` reads back as LeWM's whole-dataset protocol.
+    let mut old = json.clone();
+    old.as_object_mut().unwrap().remove("starts");
+    let back: EvalReport = serde_json::from_value(old).unwrap();
+    assert_eq!(back.starts, fastlewm_data::Starts::All);
+}

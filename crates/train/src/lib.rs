@@ -6,10 +6,12 @@ mod clip;
 mod error;
 pub mod run;
 pub mod schedule;
+mod split;
 mod trainer;
 
 pub use clip::{clip_global_norm, global_norm};
 pub use error::TrainError;
+pub use split::{RunSplit, start_episodes};
 pub use run::{ClipLengths, RunConfig, RunDir, TrainConfig};
 pub use trainer::{
     Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,

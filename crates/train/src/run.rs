@@ -4,6 +4,7 @@
 //! RUN/config.json          model config, env, normaliser stats, training settings
 //! RUN/model.safetensors    latest weights (+ BatchNorm running stats)
 //! RUN/metrics.csv          one row per log step (train) and per epoch (val)
+//! RUN/split.json           the episodes trained on and held out
 //! RUN/resume/              model.bpk + optimizer.bpk (parameter ids kept) + state.json
 //! ```
 
@@ -196,6 +197,10 @@ impl RunDir {
     }
     pub fn metrics(&self) -> PathBuf {
         self.root.join("metrics.csv")
+    }
+    /// `split.json`: the episodes trained on and held out (crate::split).
+    pub fn split(&self) -> PathBuf {
+        self.root.join("split.json")
     }
     pub fn resume_dir(&self) -> PathBuf {
         self.root.join("resume")

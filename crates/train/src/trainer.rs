@@ -163,6 +163,10 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
         cfg.train.validate().map_err(|e| TrainError::file(&run.config(), e))?;
         check_dataset(ds, &cfg.model)?;
         check_same_dataset(ds, &cfg)?;
+        if !run.split().exists() {
+            // A run from before split.json: its split is the same rule's, so record it.
+            crate::split::RunSplit::of(&cfg, ds).write(&run)?;
+        }
         let state_path = run.resume_state();
         if never_checkpointed(out) {
             // Killed before its first checkpoint: nothing to continue from, so it starts over.
@@ -214,11 +218,12 @@ fn prepare_run(out: &Path, ds: &Dataset, req: &TrainRequest) -> Result<(RunConfi
         created_by: format!("fastlewm {}", env!("CARGO_PKG_VERSION")),
     };
     run.write_config(&cfg)?;
+    crate::split::RunSplit::of(&cfg, ds).write(&run)?;
     Ok((cfg, 0))
 }
 
 /// A run directory that holds only what `train` writes before its first checkpoint
-/// (`config.json`, `metrics.csv`): an interrupted start, which a rerun or `--resume` may start
+/// (`config.json`, `split.json`, `metrics.csv`): an interrupted start, which a rerun or `--resume` may start
 /// over without anyone deleting it by hand.
 fn never_checkpointed(out: &Path) -> bool {
     let run = RunDir::new(out);
@@ -228,7 +233,7 @@ fn never_checkpointed(out: &Path) -> bool {
     run.config().is_file()
         && entries
             .flatten()
-            .all(|e| matches!(e.file_name().to_str(), Some("config.json" | "metrics.csv")))
+            .all(|e| matches!(e.file_name().to_str(), Some("config.json" | "metrics.csv" | "split.json")))
 }
 
 /// The optimizer of a run: PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8) with the run's
