@@ -8,6 +8,7 @@
 //! (parameter counting and gradient walks).
 
 pub mod action;
+mod calibrate;
 pub mod config;
 pub mod device;
 pub mod encoder;

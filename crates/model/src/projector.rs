@@ -12,6 +12,9 @@ use burn::tensor::activation::gelu;
 
 use crate::config::NORM_EPS;
 
+/// The running statistics' momentum (PyTorch's default).
+pub const MOMENTUM: f64 = 0.1;
+
 #[derive(Module, Debug)]
 pub struct Projector {
     pub fc1: Linear,
@@ -25,7 +28,7 @@ impl Projector {
             fc1: LinearConfig::new(d_in, hidden).init(device),
             norm: BatchNormConfig::new(hidden)
                 .with_epsilon(NORM_EPS)
-                .with_momentum(0.1)
+                .with_momentum(MOMENTUM)
                 .init(device),
             fc2: LinearConfig::new(hidden, d_out).init(device),
         }

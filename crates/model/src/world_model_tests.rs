@@ -378,3 +378,44 @@ fn terminal_cost_gradients_match_finite_differences() {
         }
     }
 }
+
+/// Precise BatchNorm: calibrated on one batch, the evaluation-mode encoder reproduces the
+/// training-mode one on that batch (running statistics = that batch's); calibrated on two,
+/// the statistics are the two batches' plain mean, not an exponential average; the weights
+/// stay as they were.
+#[test]
+fn calibration_makes_evaluation_mode_match_training_mode() {
+    let train_dev = Device::flex().autodiff();
+    let c = micro(ModelKind::FastLewm, Variant::Full);
+    train_dev.seed(21);
+    let model = WorldModel::new(&c, &train_dev).unwrap();
+    let s = c.encoder.image_size;
+    let (frames, blocks) = clips(&c, 4, 5, &train_dev);
+    let rows = frames.clone().reshape([4 * c.clip_frames(), s, s, 3]);
+    let train_mode = model.encode(rows.clone()).unwrap();
+    let before = model.valid().encode(rows.clone().inner()).unwrap();
+    let gap = |a: Tensor<2>, b: Tensor<2>| (a - b).abs().max().into_scalar::<f32>();
+    let fresh_gap = gap(train_mode.clone().inner(), before);
+    assert!(fresh_gap > 1e-2, "initial statistics already match: {fresh_gap}");
+    let weights = model.projector.fc1.weight.val().inner();
+    let model = model.calibrate_batch_norm([(frames.clone(), blocks.clone())]).unwrap();
+    let after = model.valid().encode(rows.clone().inner()).unwrap();
+    assert!(gap(train_mode.inner(), after) < 1e-4);
+    assert_eq!(gap(model.projector.fc1.weight.val().inner(), weights), 0.0);
+    // Two batches: the mean of each one's statistics.
+    let (f2, b2) = clips(&c, 4, 6, &train_dev);
+    let one = |f: &Tensor<5, Int>, b: &Tensor<3>| {
+        let m = model.clone().calibrate_batch_norm([(f.clone(), b.clone())]).unwrap().valid();
+        m.projector.norm.running_mean.value()
+    };
+    let (m1, m2) = (one(&frames, &blocks), one(&f2, &b2));
+    let both = model.calibrate_batch_norm([(frames, blocks), (f2, b2)]).unwrap().valid();
+    let mean = (m1 + m2) / 2.0;
+    let d = (both.projector.norm.running_mean.value() - mean).abs().max().into_scalar::<f32>();
+    assert!(d < 1e-5, "{d}");
+    // Evaluation-device models are refused: they have no training-mode forward.
+    let dev = Device::flex();
+    let (f, b) = clips(&c, 2, 7, &dev);
+    let e = both.calibrate_batch_norm([(f, b)]).unwrap_err().to_string();
+    assert!(e.contains("autodiff"), "{e}");
+}

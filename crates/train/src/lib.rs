@@ -14,6 +14,6 @@ pub use error::TrainError;
 pub use split::{RunSplit, start_episodes};
 pub use run::{ClipLengths, RunConfig, RunDir, TrainConfig};
 pub use trainer::{
-    Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,
+    CALIBRATION_BATCHES, Observer, Silent, calibrate, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics, batch_tensors,
     cpu_device, epoch_steps, optimizer, split_clips, train, train_step, validate,
 };

@@ -328,6 +328,36 @@ fn checkpoint(
     staging.commit().map_err(|e| TrainError::file(&run.resume_dir(), e))
 }
 
+/// Training clip batches the BatchNorm statistics are recomputed from.
+pub const CALIBRATION_BATCHES: usize = 8;
+
+/// The model with its BatchNorm running statistics recomputed at its current weights from
+/// the first [`CALIBRATION_BATCHES`] batches of a fixed order of the training clips (each
+/// with its own dropout seed, so a resumed run calibrates exactly as an uninterrupted one),
+/// the model on `base`'s autodiff device.
+pub fn calibrate(
+    model: WorldModel,
+    ds: &Dataset,
+    stats: &ActionStats,
+    index: &ClipIndex,
+    cfg: &TrainConfig,
+    base: &Device,
+) -> Result<WorldModel, TrainError> {
+    let device = base.clone().autodiff();
+    let mut sampler = ClipSampler::new(index.clone(), cfg.batch_size, cfg.seed ^ 0xca1b);
+    let n = sampler.batches_per_epoch().clamp(1, CALIBRATION_BATCHES);
+    let mut batches = Vec::with_capacity(n);
+    for i in 0..n {
+        batches.push(batch_tensors(sampler.batch(ds, stats, i as u64), &device));
+    }
+    let seeded = batches.into_iter().enumerate().map(|(i, b)| {
+        cpu_device().seed(step_seed(cfg.seed ^ 0xca1b, i as u64));
+        base.seed(step_seed(cfg.seed ^ 0xca1b, i as u64));
+        b
+    });
+    Ok(model.calibrate_batch_norm(seeded)?)
+}
+
 /// Mean validation losses over the first `batches` batches of a fixed order.
 pub fn validate(
     model: &WorldModel,
@@ -524,9 +554,14 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
             .map_err(|e| TrainError::file(&run.metrics(), e))?;
             obs.step(&last);
         }
-        if (done % val_every == 0 || done == t.total_steps)
-            && let Some(v) = validate(&model, ds, stats, &val_index, t, &base, done)?
-        {
+        let val_due = done % val_every == 0 || done == t.total_steps;
+        let checkpoint_due = done % t.checkpoint_every.max(1) == 0 || done == end;
+        if val_due || checkpoint_due {
+            // What validation measures and checkpoints keep is the evaluation-mode model:
+            // its BatchNorm statistics recomputed at these weights (fastlewm_model::calibrate).
+            model = calibrate(model, ds, stats, &train_index, t, &base)?;
+        }
+        if val_due && let Some(v) = validate(&model, ds, stats, &val_index, t, &base, done)? {
             writeln!(
                 metrics,
                 "{},{},val,{},{},{},,,",
@@ -540,7 +575,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
             obs.validation(&v);
             last_val = Some(v);
         }
-        if done % t.checkpoint_every.max(1) == 0 || done == end {
+        if checkpoint_due {
             checkpoint(&run, &model, &optim, done, cfg.digest())?;
             last_checkpoint = done;
             obs.checkpoint(done);
