@@ -1,20 +1,14 @@
-//! An RGB raster with the few primitives the charts and image strips need (dots, thick and
-//! dashed lines, 8x8 bitmap text, pasted images), and an atomic PNG writer, so no system
-//! fonts or image libraries are needed.
+//! An RGB raster with the few primitives the image strips and episode videos need (dots, thick
+//! and dashed lines, anti-aliased text in the embedded font, pasted images), and an atomic PNG
+//! writer, so no system fonts or image libraries are needed. Charts are drawn with plotters
+//! (crate::style).
 
 use std::path::Path;
 
-use font8x8::UnicodeFonts;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-/// Series colours of the charts, in order (matplotlib's first six).
-pub const COLOURS: [[u8; 3]; 6] = [
-    [31, 119, 180],
-    [214, 39, 40],
-    [44, 160, 44],
-    [148, 103, 189],
-    [255, 127, 14],
-    [23, 190, 207],
-];
+use crate::style::{FAMILY, ensure_font};
 
 /// RGB pixels, row-major `[h, w, 3]`, white to start with.
 pub struct Canvas {
@@ -59,31 +53,36 @@ impl Canvas {
         }
     }
 
-    /// Text with its top-left corner at (x, y), 8 px per character.
-    pub fn text(&mut self, s: &str, x: f64, y: f64, c: [u8; 3]) {
-        for (i, ch) in s.chars().enumerate() {
-            if let Some(g) = font8x8::BASIC_FONTS.get(ch) {
-                for (row, bits) in g.iter().enumerate() {
-                    for col in 0..8 {
-                        if bits >> col & 1 == 1 {
-                            self.dot(x as i64 + 8 * i as i64 + col, y as i64 + row as i64, c);
-                        }
-                    }
-                }
-            }
+    /// Text in the embedded font (anti-aliased), `size` px high, anchored at (x, y) as `h`
+    /// says (its left, centre or right) and at the top of its capitals.
+    fn text_at(&mut self, s: &str, x: f64, y: f64, size: f64, c: [u8; 3], h: HPos) {
+        if ensure_font().is_err() || s.is_empty() {
+            return;
         }
+        let style = (FAMILY, size)
+            .into_font()
+            .color(&RGBColor(c[0], c[1], c[2]))
+            .pos(Pos::new(h, VPos::Top));
+        let area = BitMapBackend::with_buffer(&mut self.px, (self.w as u32, self.h as u32)).into_drawing_area();
+        // Only a failing font could fail here, and ensure_font has checked it.
+        // plotters' ab_glyph text puts capitals' tops ~0.13 em above a top anchor.
+        let _ = area.draw_text(s, &style, (x.round() as i32, (y + 0.13 * size).round() as i32));
+        let _ = area.present();
     }
 
-    /// Text centred on x.
-    /// A legend entry: a short thick line in `c` from `x + 14` to `x + 28` at height `y`, and
-    /// `label` after it.
-    pub fn legend_entry(&mut self, label: &str, x: f64, y: f64, c: [u8; 3]) {
-        self.line((x + 14.0, y), (x + 28.0, y), c, 3, None);
-        self.text(label, x + 34.0, y - 4.0, [0, 0, 0]);
+    /// Text with its top-left corner at (x, y), `size` px high.
+    pub fn text(&mut self, s: &str, x: f64, y: f64, size: f64, c: [u8; 3]) {
+        self.text_at(s, x, y, size, c, HPos::Left);
     }
 
-    pub fn text_mid(&mut self, s: &str, x: f64, y: f64, c: [u8; 3]) {
-        self.text(s, x - 4.0 * s.chars().count() as f64, y, c);
+    /// Text centred on x, its top at y.
+    pub fn text_mid(&mut self, s: &str, x: f64, y: f64, size: f64, c: [u8; 3]) {
+        self.text_at(s, x, y, size, c, HPos::Center);
+    }
+
+    /// Text ending at x, its top at y.
+    pub fn text_right(&mut self, s: &str, x: f64, y: f64, size: f64, c: [u8; 3]) {
+        self.text_at(s, x, y, size, c, HPos::Right);
     }
 
     /// Pastes an RGB image `[h, w, 3]` with its top-left corner at (x, y), scaled up by an
@@ -103,6 +102,27 @@ impl Canvas {
     }
 }
 
+/// The width in px of `s` in the embedded font at `size` px (0 when the font fails).
+pub fn text_width(s: &str, size: f64) -> f64 {
+    if ensure_font().is_err() {
+        return 0.0;
+    }
+    (FAMILY, size).into_font().box_size(s).map_or(0.0, |(w, _)| w as f64)
+}
+
+/// `s` cut (with an ellipsis) to at most `max_w` px at `size` px.
+pub fn fit_text(s: &str, size: f64, max_w: f64) -> String {
+    if text_width(s, size) <= max_w {
+        return s.to_string();
+    }
+    let chars: Vec<char> = s.chars().collect();
+    (0..chars.len())
+        .rev()
+        .map(|n| chars[..n].iter().collect::<String>() + "…")
+        .find(|t| text_width(t, size) <= max_w)
+        .unwrap_or_default()
+}
+
 /// Writes RGB pixels `[h, w, 3]` as an 8-bit PNG, whole or not at all (fastlewm-files).
 pub fn write_png(path: &Path, w: usize, h: usize, px: &[u8]) -> Result<(), String> {
     fastlewm_files::write_with(path, |out| {
@@ -114,6 +134,27 @@ pub fn write_png(path: &Path, w: usize, h: usize, px: &[u8]) -> Result<(), Strin
         writer.finish().map_err(std::io::Error::other)
     })
     .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Reads an 8-bit RGB PNG back: width, height and pixels `[h, w, 3]` (tests and checks of
+/// written figures).
+pub fn read_png(path: &Path) -> Result<(usize, usize, Vec<u8>), String> {
+    let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let file = std::fs::File::open(path).map_err(|e| fail(&e))?;
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| fail(&e))?;
+    let size = reader.output_buffer_size().ok_or_else(|| fail(&"image too large"))?;
+    let mut px = vec![0; size];
+    let info = reader.next_frame(&mut px).map_err(|e| fail(&e))?;
+    if (info.color_type, info.bit_depth) != (png::ColorType::Rgb, png::BitDepth::Eight) {
+        return Err(fail(&format!(
+            "{:?} {:?}, not 8-bit RGB",
+            info.color_type, info.bit_depth
+        )));
+    }
+    px.truncate(info.buffer_size());
+    Ok((info.width as usize, info.height as usize, px))
 }
 
 #[cfg(test)]
@@ -131,5 +172,20 @@ mod tests {
         assert_eq!(at(4, 1), &[40, 50, 60]); // the second pixel's left half; its right is clipped
         assert_eq!(at(1, 1), &[255, 255, 255]);
         assert_eq!(at(2, 0), &[255, 255, 255]);
+    }
+
+    #[test]
+    fn text_is_anti_aliased_and_fits_its_width() {
+        let mut cv = Canvas::new(200, 40);
+        cv.text("step 12", 4.0, 4.0, 20.0, [0, 0, 0]);
+        let dark = cv.px.chunks_exact(3).filter(|p| p[0] < 60).count();
+        let grey = cv.px.chunks_exact(3).filter(|p| p[0] > 60 && p[0] < 200).count();
+        assert!(dark > 50 && grey > 20, "{dark} dark, {grey} grey pixels");
+        // Nothing above the anchor's top or left of its x.
+        assert!((0..4 * 200).all(|i| cv.px[i * 3] == 255));
+        let w = text_width("step 12", 20.0);
+        assert!(w > 40.0 && w < 120.0, "{w}");
+        let cut = fit_text("a very long label indeed", 20.0, 80.0);
+        assert!(cut.ends_with('…') && text_width(&cut, 20.0) <= 80.0, "{cut}");
     }
 }

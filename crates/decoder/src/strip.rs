@@ -1,7 +1,8 @@
 //! Image strips: one row per source (ground truth, each model's decoded reconstruction and
-//! decoded open-loop prediction), one column per horizon, labelled, as a PNG canvas.
+//! decoded open-loop prediction), one column per horizon, labelled in the embedded TTF font
+//! (anti-aliased, fastlewm-analysis's canvas), as a PNG canvas.
 
-use fastlewm_analysis::canvas::Canvas;
+use fastlewm_analysis::canvas::{Canvas, fit_text};
 
 /// One labelled row; `None` leaves a cell blank (a model without an output at that horizon).
 pub struct StripRow {
@@ -9,9 +10,12 @@ pub struct StripRow {
     pub frames: Vec<Option<Vec<u8>>>,
 }
 
-const LABEL_W: usize = 8 * 26;
-const HEADER_H: usize = 36;
+const LABEL_W: usize = 210;
+const HEADER_H: usize = 48;
 const GAP: usize = 4;
+/// Text heights in px: the title, and the column and row labels.
+const TITLE: f64 = 18.0;
+const LABEL: f64 = 15.0;
 
 /// Lays out `rows` under `columns` headers (e.g. "t=5"); every frame is `size` px square and
 /// drawn `scale` times larger.
@@ -21,15 +25,21 @@ pub fn render_strips(title: &str, columns: &[String], rows: &[StripRow], size: u
     let h = HEADER_H + rows.len() * cell + GAP;
     let mut cv = Canvas::new(w, h);
     let black = [0, 0, 0];
-    cv.text(title, GAP as f64, 4.0, black);
+    cv.text(
+        &fit_text(title, TITLE, (w - 2 * GAP) as f64),
+        GAP as f64,
+        4.0,
+        TITLE,
+        black,
+    );
     for (j, c) in columns.iter().enumerate() {
         let x = LABEL_W + j * cell + cell / 2;
-        cv.text_mid(c, x as f64, 20.0, black);
+        cv.text_mid(&fit_text(c, LABEL, (cell - GAP) as f64), x as f64, 28.0, LABEL, black);
     }
     for (i, row) in rows.iter().enumerate() {
         let y = HEADER_H + i * cell;
-        let label: String = row.label.chars().take(LABEL_W / 8 - 1).collect();
-        cv.text(&label, GAP as f64, (y + cell / 2) as f64 - 4.0, black);
+        let label = fit_text(&row.label, LABEL, (LABEL_W - 3 * GAP) as f64);
+        cv.text(&label, GAP as f64, (y + cell / 2) as f64 - LABEL / 2.0, LABEL, black);
         for (j, f) in row.frames.iter().enumerate().take(columns.len()) {
             let x = LABEL_W + j * cell;
             match f {
