@@ -463,6 +463,9 @@ fn damaged_weights_are_refused_at_load() {
         "2",
     ]);
     assert_eq!(code, 0, "{err}");
+    // Training draws its loss curve into the run (issue 25 item 7).
+    let (w, h, _) = fastlewm_analysis::canvas::read_png(&run.join("loss.png")).unwrap();
+    assert_eq!((w, h), (1200, 900));
     // One NaN written over the first value of one tensor, as a bit flip would.
     let path = run.join("model.safetensors");
     let mut bytes = std::fs::read(&path).unwrap();

@@ -93,7 +93,26 @@ pub fn short_run(
     };
     let outcome = train(out, ds, &req, &mut obs)?;
     obs.pb.finish_and_clear();
+    write_loss_png(out, &loss_title(ds, &req.model));
     Ok(outcome)
+}
+
+/// The loss figure's title: env, model and variant.
+fn loss_title(ds: &Dataset, model: &ModelConfig) -> String {
+    let (kind, variant) = model.names();
+    format!("{} {kind} {variant}: training loss", ds.meta.env)
+}
+
+/// Draws `RUN/loss.png` from `RUN/metrics.csv` (fastlewm-analysis); a failure only warns, in
+/// one line naming the file, and never fails the training.
+pub fn write_loss_png(run: &std::path::Path, title: &str) {
+    let (csv, png) = (run.join("metrics.csv"), run.join("loss.png"));
+    let drawn = std::fs::read_to_string(&csv)
+        .map_err(|e| format!("{}: {e}", csv.display()))
+        .and_then(|text| fastlewm_analysis::write_loss_curve(&png, &text, title));
+    if let Err(e) = drawn {
+        eprintln!("warning: no loss figure {}: {e}", png.display());
+    }
 }
 
 /// Draws the training bar: loss, prediction loss, SIGReg, lr, samples/s.
@@ -164,6 +183,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     let out = train(&a.out, &ds, &req, &mut obs)?;
     obs.pb.finish_and_clear();
+    write_loss_png(&a.out, &loss_title(&ds, &req.model));
     let val = out.val.map_or("n/a".to_string(), |v| format!("{:.5}", v.prediction));
     println!(
         "trained {} for {} steps ({} train / {} val clips): loss {:.5}, pred {:.5}, val pred {val}, {:.0} samples/s -> {}",
