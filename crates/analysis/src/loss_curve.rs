@@ -163,13 +163,13 @@ fn draw<DB: DrawingBackend>(
     let halves = bottom.split_evenly((1, 2));
     let step_max = rows.iter().map(|r| r.step).max().unwrap_or(1) as f64;
     let x = Axis::linear(0.0, step_max, true);
-    let pick = |val: bool, f: fn(&MetricsRow) -> f64| -> Vec<(f64, f64)> {
+    let pick = |val: bool, f: Column| -> Vec<(f64, f64)> {
         rows.iter()
             .filter(|r| r.val == val)
             .map(|r| (r.step as f64, f(r)))
             .collect()
     };
-    let panels: [(&DrawingArea<DB, Shift>, &str, &str, fn(&MetricsRow) -> f64); 3] = [
+    let panels: [(&DrawingArea<DB, Shift>, &str, &str, Column); 3] = [
         (&top, "total loss", "loss", |r| r.loss),
         (&halves[0], "prediction loss", "latent MSE", |r| r.pred_loss),
         (&halves[1], "SIGReg", "SIGReg statistic", |r| r.sigreg),
@@ -179,6 +179,9 @@ fn draw<DB: DrawingBackend>(
     }
     Ok(())
 }
+
+/// Reads one loss column of a metrics row.
+type Column = fn(&MetricsRow) -> f64;
 
 /// Writes the loss curve of `metrics_csv_text` (a run's `metrics.csv`) to `path` as a 1200 x 900
 /// PNG, whole or not at all. Bad input (see [`parse_metrics`]) is an error naming the problem.

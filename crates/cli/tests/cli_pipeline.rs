@@ -67,8 +67,32 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let data = out.join("data");
     let (code, stdout, stderr) = quick_eval(&run, &data, &["--beta", "1", "--out", json.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("| two-room | fast-lewm | full | cem | 1 |"), "{stdout}");
+    assert!(stdout.contains("| two-room | fast-lewm | full | cem | 1 | all (40 ep.) |"), "{stdout}");
     assert!(json.is_file());
+    // Held-out starts come from the run's validation episodes (4 of the 40), and --video films
+    // the episodes it is asked for, the outcome in the name.
+    let videos = tmp.path().join("videos");
+    let (code, stdout, stderr) = quick_eval(
+        &run,
+        &data,
+        &["--starts", "held-out", "--video", videos.to_str().unwrap(), "--video-episodes", "1"],
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("| held-out (4 ep.) |"), "{stdout}");
+    let names: Vec<String> = std::fs::read_dir(&videos)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(
+        names.len() == 1 && (names[0] == "episode-000-success.gif" || names[0] == "episode-000-failure.gif"),
+        "{names:?}"
+    );
+    let gif = std::fs::read(videos.join(&names[0])).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    // An unknown start set is refused in one line.
+    let (code, _, stderr) = quick_eval(&run, &data, &["--starts", "test"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("unknown start set 'test'"), "{stderr}");
     // The other optimisers behind the same seam, recorded in the report with their settings;
     // a receding horizon of 2 blocks replans more often (25 env steps per plan before).
     for (planner, key, extra) in [
@@ -120,7 +144,7 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
         "--planner",
         "grad",
     ];
-    let (code, stdout, stderr) = fastlewm(&[&grad[..], &["--starts", "4", "--steps", "3", "--out", json_s]].concat());
+    let (code, stdout, stderr) = fastlewm(&[&grad[..], &["--grad-starts", "4", "--steps", "3", "--out", json_s]].concat());
     assert_eq!(code, 0, "grad: {stderr}");
     assert!(stdout.contains("| two-room | fast-lewm | full | grad |"), "{stdout}");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

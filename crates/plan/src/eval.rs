@@ -277,14 +277,25 @@ pub fn baselines(ds: &Dataset, pair: EvalPair, budget: usize, seed: u64) -> Resu
 /// Per-episode progress: (episodes done, successes so far, seconds of the last plan).
 pub type Progress<'a> = &'a mut dyn FnMut(usize, usize, f64);
 
-/// Evaluates `model` with the protocol on `ds` (its env, its start/goal rule).
+/// Sees every frame of the episodes it is asked about: (episode, env steps taken, frame, goal
+/// frame). `wants(episode)` says which; only those are rendered at every step.
+pub struct Filming<'a> {
+    pub wants: &'a dyn Fn(usize) -> bool,
+    pub frame: FilmFrame<'a>,
+}
+
+/// (episode, env steps taken, frame, goal frame).
+pub type FilmFrame<'a> = &'a mut dyn FnMut(usize, usize, &[u8], &[u8]);
+
+/// Evaluates `model` with the protocol on `ds` (its env, its start/goal rule); `film`, when
+/// given, sees the frames of the episodes it wants (`eval --video`).
 pub fn evaluate(
     model: &mut dyn PlanningModel,
     planner: &Planner,
     ds: &Dataset,
     cfg: &EvalConfig,
     progress: Progress,
-    mut on_frame: impl FnMut(usize, &[u8], &[u8]),
+    mut film: Option<Filming>,
 ) -> Result<EvalReport, PlanError> {
     planner.check()?;
     ds.meta
@@ -323,6 +334,10 @@ pub fn evaluate(
         prepare(env.as_mut(), ds, pair)?;
         let goal_frame = ds.frame(pair.goal);
         let goal_state = ds.state(pair.goal);
+        let mut filming = film
+            .as_mut()
+            .filter(|f| (f.wants)(i))
+            .map(|f| |step: usize, frame: &[u8]| (f.frame)(i, step, frame, goal_frame));
         let out = run_episode(
             model,
             planner,
@@ -333,7 +348,7 @@ pub fn evaluate(
             },
             cfg.budget,
             cfg.plan_seed.wrapping_add(1000 * i as u64),
-            |f| on_frame(i, f, goal_frame),
+            filming.as_mut().map(|f| f as crate::mpc::OnFrame),
         )?;
         timing.add(&out.timing);
         let (noop, random) = baselines(ds, pair, cfg.budget, cfg.plan_seed ^ (0xba5e_0000 + i as u64))?;
@@ -393,18 +408,18 @@ pub fn evaluate(
 /// interval in percent, `21/50: 42.0% [29.4, 55.8]`.
 pub fn markdown_table(reports: &[EvalReport]) -> String {
     let mut s = String::from(
-        "| env | model | variant | starts | planner | beta | success [95% Wilson] | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | model | variant | planner | beta | starts | success [95% Wilson] | do-nothing | random | calls/cand | candidates/plan | dynamics/plan (s) | solve/plan (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         s += &format!(
-            "| {} | {} | {} | {} ({} ep.) | {} | {} | {}/{}: {:.1}% {} | {:.1}% {} | {:.1}% {} | {} | {:.0} | {:.3} | {:.3} |\n",
+            "| {} | {} | {} | {} | {} | {} ({} ep.) | {}/{}: {:.1}% {} | {:.1}% {} | {:.1}% {} | {} | {:.0} | {:.3} | {:.3} |\n",
             r.env,
             r.model,
             r.variant,
-            r.starts,
-            r.start_episodes,
             r.planner,
             r.beta,
+            r.starts,
+            r.start_episodes,
             r.successes,
             r.episodes,
             100.0 * r.success_rate,

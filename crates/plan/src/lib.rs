@@ -19,7 +19,7 @@ mod testing;
 
 pub use cem::CemConfig;
 pub use error::PlanError;
-pub use eval::{EvalConfig, EvalReport, evaluate, markdown_table, mcnemar};
+pub use eval::{EvalConfig, EvalReport, Filming, evaluate, markdown_table, mcnemar};
 pub use grad::GradConfig;
 pub use icem::IcemConfig;
 pub use mpc::{PlanTiming, Planner};

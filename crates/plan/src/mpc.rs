@@ -315,9 +315,13 @@ pub struct Goal<'a> {
     pub state: &'a [f32],
 }
 
+/// Sees an episode's frames: (env steps taken, frame).
+pub type OnFrame<'a> = &'a mut dyn FnMut(usize, &[u8]);
+
 /// Runs MPC in `env` (already set to the start state and goal) for at most `budget` env
-/// steps; success if the env's test against the goal state holds after any step. `on_frame`
-/// sees every rendered frame (for videos).
+/// steps; success if the env's test against the goal state holds after any step. `on_frame`,
+/// when given, sees the frame after every env step (and the start's), with the steps taken:
+/// the episode's video. Without it nothing is rendered beyond what planning needs.
 pub fn run_episode(
     model: &mut dyn PlanningModel,
     planner: &Planner,
@@ -325,7 +329,7 @@ pub fn run_episode(
     target: Goal<'_>,
     budget: usize,
     seed: u64,
-    mut on_frame: impl FnMut(&[u8]),
+    mut on_frame: Option<OnFrame>,
 ) -> Result<EpisodeOutcome, PlanError> {
     let s = model.image_size();
     let mut timing = PlanTiming::default();
@@ -338,7 +342,11 @@ pub fn run_episode(
     let executed = planner.executed_blocks();
     while steps < budget {
         let frame = env.render(s, s);
-        on_frame(&frame.data);
+        if steps == 0
+            && let Some(f) = on_frame.as_mut()
+        {
+            f(0, &frame.data);
+        }
         let plan = planner.plan_from(model, &frame.data, &goal, seed.wrapping_add(replan), warm.as_deref())?;
         timing.add(&plan.timing);
         replan += 1;
@@ -349,8 +357,10 @@ pub fn run_episode(
             }
             env.step(&a)?;
             steps += 1;
+            if let Some(f) = on_frame.as_mut() {
+                f(steps, &env.render(s, s).data);
+            }
             if env.is_success(&env.state(), target.state) {
-                on_frame(&env.render(s, s).data);
                 return Ok(EpisodeOutcome {
                     success: true,
                     steps,
@@ -359,7 +369,6 @@ pub fn run_episode(
             }
         }
     }
-    on_frame(&env.render(s, s).data);
     Ok(EpisodeOutcome {
         success: false,
         steps,

@@ -45,7 +45,7 @@ fn a_perfect_model_solves_the_protocol_far_above_do_nothing() {
         ..Default::default()
     };
     let mut calls = 0;
-    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| calls += 1, |_, _, _| {}).unwrap();
+    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| calls += 1, None).unwrap();
     assert_eq!(calls, 20);
     assert_eq!(report.episodes, 20);
     eprintln!(
@@ -193,7 +193,7 @@ fn shards_merge_into_the_unsharded_evaluation() {
             shard,
             ..Default::default()
         };
-        evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, |_, _, _| {}).unwrap()
+        evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, None).unwrap()
     };
     let whole = run(None);
     let shards: Vec<EvalReport> = (1..=3).map(|k| run(Some(Shard { index: k, count: 3 }))).collect();
@@ -245,7 +245,7 @@ fn shards_merge_into_the_unsharded_evaluation() {
         ..Default::default()
     };
     let mut model = exact_two_room::ExactTwoRoom::new(stats, 64);
-    let e = evaluate(&mut model, &planner, &ds, &empty, &mut |_, _, _| {}, |_, _, _| {}).unwrap_err();
+    let e = evaluate(&mut model, &planner, &ds, &empty, &mut |_, _, _| {}, None).unwrap_err();
     assert!(e.to_string().contains("holds none"), "{e}");
     assert_eq!("2/4".parse::<Shard>().unwrap(), Shard { index: 2, count: 4 });
     for bad in ["0/4", "5/4", "2", "a/b", "1/0"] {
@@ -273,7 +273,19 @@ fn held_out_starts_come_only_from_the_chosen_episodes() {
         start_episodes: Some(held_out.clone()),
         ..Default::default()
     };
-    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, |_, _, _| {}).unwrap();
+    // Episode 1 is filmed: its start frame and one frame after every env step, nothing else.
+    let mut filmed: Vec<(usize, usize)> = Vec::new();
+    let mut frame = |ep: usize, step: usize, f: &[u8], goal: &[u8]| {
+        assert_eq!((f.len(), goal.len()), (64 * 64 * 3, 64 * 64 * 3));
+        filmed.push((ep, step));
+    };
+    let film = Filming {
+        wants: &|ep| ep == 1,
+        frame: &mut frame,
+    };
+    let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, Some(film)).unwrap();
+    let used = report.per_episode[1].steps_used;
+    assert_eq!(filmed, (0..=used).map(|s| (1, s)).collect::<Vec<_>>());
     assert_eq!((report.starts, report.start_episodes), (fastlewm_data::Starts::HeldOut, held_out.len()));
     for r in &report.per_episode {
         let ep = ds.ep_idx()[r.start_row] as usize;

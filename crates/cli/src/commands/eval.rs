@@ -1,6 +1,7 @@
 use std::path::{Path, PathBuf};
 
-use fastlewm_data::Dataset;
+use fastlewm_data::{Dataset, Starts};
+use fastlewm_analysis::video::EpisodeVideo;
 use fastlewm_plan::{EvalConfig, EvalReport, evaluate, markdown_table};
 
 use super::planner_args::PlannerArgs;
@@ -35,6 +36,11 @@ pub struct Args {
     /// Env steps per episode.
     #[arg(long, default_value_t = 50)]
     pub budget: usize,
+    /// Which episodes the starts come from: `all` (LeWM's protocol as written), `train` (the
+    /// episodes the run trained on) or `held-out` (its validation episodes, from RUN/split.json;
+    /// or every episode when --data is a dataset the run did not train on).
+    #[arg(long, default_value_t = Starts::All)]
+    pub starts: Starts,
     #[command(flatten)]
     pub planner: PlannerArgs,
     #[command(flatten)]
@@ -44,6 +50,13 @@ pub struct Args {
     /// shards' JSON reports into the unsharded one (docs/commands.md).
     #[arg(long)]
     pub shard: Option<fastlewm_plan::Shard>,
+    /// Write an animated GIF of each episode into this directory (observation, goal beside
+    /// it, success marked): `episode-003-success.gif` (docs/commands.md "Figures and videos").
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Film only the first N episodes (with --video).
+    #[arg(long)]
+    pub video_episodes: Option<usize>,
     /// Where to write the JSON report.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -68,9 +81,12 @@ impl Args {
             seed: 42,
             seeds: vec![],
             budget: 50,
+            starts: Starts::All,
             planner: PlannerArgs::cem(samples, iterations, elites),
             engine,
             shard: None,
+            video: None,
+            video_episodes: None,
             out: None,
         }
     }
@@ -93,25 +109,95 @@ fn evaluate_loaded(loaded: &mut LoadedRun, ds: &Dataset, a: &Args, seed: u64) ->
     if !a.consistency_blocks.is_empty() {
         planner.hops = a.consistency_blocks.clone();
     }
+    let start_episodes = fastlewm_train::start_episodes(&a.run, run, ds, a.starts)?;
     let cfg = EvalConfig {
         episodes: a.episodes,
         seed,
         budget: a.budget,
         plan_seed: 0,
         shard: a.shard,
+        starts: a.starts,
+        start_episodes,
     };
     let names = run.model.names();
     let pb = bar(a.episodes as u64, "episodes");
     pb.set_message(format!("{} {}", names.0, names.1));
+    let title = format!("{} {} {}", ds.meta.env, names.0, names.1);
+    let films = Films {
+        dir: a.video.as_deref(),
+        size: ds.image_size(),
+        title: &title,
+        current: std::cell::RefCell::new(None),
+        error: std::cell::RefCell::new(None),
+    };
+    let mut successes_before = 0;
     let mut progress = |done: usize, successes: usize, plan_s: f64| {
         pb.set_position(done as u64);
         pb.set_message(format!("{} successes {successes}/{done}, {plan_s:.2} s/plan", names.0));
+        films.finish(successes > successes_before);
+        successes_before = successes;
     };
-    let mut report = evaluate(loaded.model.as_mut(), &planner, ds, &cfg, &mut progress, |_, _, _| {})?;
+    let limit = a.video_episodes.unwrap_or(usize::MAX);
+    let wants = |episode: usize| episode < limit;
+    let mut frame = |episode: usize, step: usize, frame: &[u8], goal: &[u8]| films.frame(episode, step, frame, goal);
+    let film = a.video.as_ref().map(|_| fastlewm_plan::Filming {
+        wants: &wants,
+        frame: &mut frame,
+    });
+    let mut report = evaluate(loaded.model.as_mut(), &planner, ds, &cfg, &mut progress, film)?;
     pb.finish_and_clear();
+    if let Some(e) = films.error.take() {
+        return Err(e);
+    }
     report.engine = loaded.engine.into();
     report.device = loaded.device.description.clone();
     Ok(report)
+}
+
+/// The episode being filmed for `--video`, written as a GIF once its outcome is known.
+struct Films<'a> {
+    dir: Option<&'a Path>,
+    size: usize,
+    title: &'a str,
+    current: std::cell::RefCell<Option<(usize, EpisodeVideo)>>,
+    /// The first failure; evaluation goes on and reports it at the end.
+    error: std::cell::RefCell<Option<anyhow::Error>>,
+}
+
+impl Films<'_> {
+    fn frame(&self, episode: usize, step: usize, frame: &[u8], goal: &[u8]) {
+        let mut cur = self.current.borrow_mut();
+        if cur.as_ref().is_none_or(|(e, _)| *e != episode) {
+            match EpisodeVideo::new(self.size, goal) {
+                Ok(v) => *cur = Some((episode, v.with_title(format!("{}, episode {episode}", self.title)))),
+                Err(e) => return self.fail(anyhow::anyhow!(e)),
+            }
+        }
+        if let Some((_, v)) = cur.as_mut()
+            && let Err(e) = v.push(step, frame)
+        {
+            self.fail(anyhow::anyhow!(e));
+        }
+    }
+
+    /// The episode just evaluated ended with `success`: writes its video, if it was filmed.
+    fn finish(&self, success: bool) {
+        let (Some(dir), Some((episode, video))) = (self.dir, self.current.borrow_mut().take()) else {
+            return;
+        };
+        let outcome = if success { "success" } else { "failure" };
+        let path = dir.join(format!("episode-{episode:03}-{outcome}.gif"));
+        let written = std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))
+            .and_then(|_| video.write(&path, success).map_err(|e| anyhow::anyhow!(e)));
+        if let Err(e) = written {
+            self.fail(e);
+        }
+    }
+
+    fn fail(&self, e: anyhow::Error) {
+        self.error.borrow_mut().get_or_insert(e);
+    }
 }
 
 /// Writes JSON whole or not at all (fastlewm-files).
@@ -121,7 +207,7 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if let Some(out) = &a.out {
+    for out in a.out.iter().chain(&a.video) {
         fastlewm_data::replace::check_outside(out, &[&a.run, &a.data])?;
     }
     if a.seeds.is_empty() {

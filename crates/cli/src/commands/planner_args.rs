@@ -45,8 +45,8 @@ pub struct PlannerArgs {
     /// MPPI: noise std in z-scored action units (default 1).
     #[arg(long)]
     pub noise_std: Option<f32>,
-    /// grad: plans descended side by side (default 16).
-    #[arg(long)]
+    /// grad: plans descended side by side (default 16). (`--starts` is eval's start set.)
+    #[arg(id = "grad_starts", long = "grad-starts")]
     pub starts: Option<usize>,
     /// grad: Adam steps (default 30).
     #[arg(long)]
@@ -98,7 +98,7 @@ impl PlannerArgs {
             ("--noise-std", self.noise_std.is_some()),
         ];
         let grad = [
-            ("--starts", self.starts.is_some()),
+            ("--grad-starts", self.starts.is_some()),
             ("--steps", self.steps.is_some()),
             ("--lr", self.lr.is_some()),
             ("--clip", self.clip.is_some()),
@@ -124,7 +124,7 @@ impl PlannerArgs {
         let foreign = self.foreign_flags();
         if !foreign.is_empty() {
             anyhow::bail!(
-                "{} {} not a setting of --planner {} (iCEM: --noise-exponent --keep-elites --decay --momentum; MPPI: --temperature --noise-std; grad: --starts --steps --lr --clip --cem-iterations)",
+                "{} {} not a setting of --planner {} (iCEM: --noise-exponent --keep-elites --decay --momentum; MPPI: --temperature --noise-std; grad: --grad-starts --steps --lr --clip --cem-iterations)",
                 foreign.join(" "),
                 if foreign.len() == 1 { "is" } else { "are" },
                 self.planner

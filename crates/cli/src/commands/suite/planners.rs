@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use fastlewm_analysis::tradeoff::{Point, Series, write_tradeoff};
+use fastlewm_data::Starts;
 use fastlewm_train::RunDir;
 
 use super::stage::Stage;
@@ -119,32 +120,27 @@ pub fn stage<'a>(
     let (data, run, out) = (l.data(env), l.run(env, model), out_path(l, env, model, setting.label));
     let dir = RunDir::new(&run);
     let p = setting.planner;
-    let seed = r.seeds[0];
+    let (seed, starts) = (r.seeds[0], r.starts[0]);
     let st = Stage {
         name: format!("planner {env} {model} {}", setting.label),
         root: out.clone(),
         outputs: vec![out.clone()],
         inputs: vec![dir.config(), dir.weights(), data.join("meta.json")],
         spec: format!(
-            "{p:?} episodes={} budget={} seed={seed} engine={}",
+            "{p:?} episodes={} budget={} seed={seed} engine={}{}",
             r.eval_episodes,
             r.budget,
-            a.engine.name()
+            a.engine.name(),
+            // Older directories' stages ran on every episode's starts.
+            if starts == Starts::All { String::new() } else { format!(" starts={starts}") }
         ),
         weight: if model == "lewm" { 4.0 } else { 2.0 } * r.eval_episodes as f64 / 50.0,
+        resumable: false,
     };
     let work = Box::new(move || {
         let args = eval::Args {
-            seed,
-            budget: r.budget,
             planner: p,
-            ..eval::Args::protocol(
-                run,
-                data,
-                r.eval_episodes,
-                (r.samples, r.iterations, r.elites),
-                a.engine,
-            )
+            ..r.protocol((run, data), r.eval_episodes, (starts, seed), a.engine)
         };
         let report = eval::evaluate_run(&args)?;
         println!(
@@ -180,7 +176,7 @@ pub fn section(a: &Args, r: &Recipe, l: &Layout) -> anyhow::Result<String> {
     let mut rows = 0;
     for env in ENVS.iter().filter(|e| a.envs.iter().any(|x| x == *e)) {
         for (model, _, _) in MAIN_MODELS {
-            let main = l.eval(env, model, r.seeds[0]);
+            let main = l.eval(env, model, r.starts[0], r.seeds[0]);
             let mut found: Vec<(String, fastlewm_plan::EvalReport)> = Vec::new();
             if let Ok(rep) = read_report(&main) {
                 found.push((format!("cem-{}x{}", r.samples, r.iterations), rep));
@@ -240,9 +236,9 @@ pub fn section(a: &Args, r: &Recipe, l: &Layout) -> anyhow::Result<String> {
         return Ok(String::new());
     }
     Ok(format!(
-        "\n## Planners (success against time per plan; seed {}, {} episodes)\n\n\
+        "\n## Planners (success against time per plan; seed {}, {} starts, {} episodes)\n\n\
          | env | model | planner | candidates / plan | seconds / plan | success % [95% Wilson] | do-nothing % |\n\
          |---|---|---|---|---|---|---|\n{md}\n{figures}",
-        r.seeds[0], r.eval_episodes
+        r.seeds[0], r.starts[0], r.eval_episodes
     ))
 }

@@ -5,13 +5,20 @@
 
 use std::fmt::Write;
 
-use fastlewm_data::Dataset;
+use fastlewm_data::{Dataset, Starts};
 use fastlewm_plan::eval::EpisodeRecord;
 use fastlewm_plan::{EvalReport, Interval, McNemar, mcnemar, wilson95};
 use serde::Serialize;
 
 use super::paper;
 use super::{ABLATION_MODELS, Args, Layout, Recipe, read_report};
+
+/// Which evaluations a table reads: the start set and the seeds.
+#[derive(Clone, Copy)]
+pub struct Sel<'r> {
+    pub r: &'r Recipe,
+    pub starts: Starts,
+}
 
 /// Success (%) of one row on one env over the seeds.
 #[derive(Serialize, Clone, Copy)]
@@ -60,17 +67,17 @@ fn show_with_paper(c: Option<Cell>, p: Option<f64>) -> String {
 }
 
 /// Reports of `row` on `env`, one per seed that has finished.
-fn reports(l: &Layout, r: &Recipe, env: &str, row: &str) -> Vec<EvalReport> {
-    r.seeds
+fn reports(l: &Layout, q: Sel, env: &str, row: &str) -> Vec<EvalReport> {
+    q.r.seeds
         .iter()
-        .filter_map(|&s| read_report(&l.eval(env, row, s)).ok())
+        .filter_map(|&s| read_report(&l.eval(env, row, q.starts, s)).ok())
         .collect()
 }
 
 /// The success (%) of `row` on `env` by the per-episode outcome `solved` (the model's, the
 /// do-nothing or the random policy's), over the seeds, with the pooled interval.
-fn success(l: &Layout, r: &Recipe, env: &str, row: &str, solved: fn(&EpisodeRecord) -> bool) -> Option<Cell> {
-    let reports = reports(l, r, env, row);
+pub fn success(l: &Layout, q: Sel, env: &str, row: &str, solved: fn(&EpisodeRecord) -> bool) -> Option<Cell> {
+    let reports = reports(l, q, env, row);
     let counts: Vec<(usize, usize)> = reports
         .iter()
         .map(|e| (e.per_episode.iter().filter(|x| solved(x)).count(), e.per_episode.len()))
@@ -86,13 +93,13 @@ fn success(l: &Layout, r: &Recipe, env: &str, row: &str, solved: fn(&EpisodeReco
     })
 }
 
-/// The exact McNemar test of Fast-LeWM against LeWM on `env`, their episodes paired within
+/// The exact McNemar test of row `a` against row `b` on `env`, their episodes paired within
 /// each seed and the discordant counts summed over the seeds both have finished; `None`
 /// before any, the reason when the reports do not pair.
-fn paired(l: &Layout, r: &Recipe, env: &str) -> Option<Result<McNemar, String>> {
+pub fn paired(l: &Layout, q: Sel, env: &str, [a, b_row]: [&str; 2]) -> Option<Result<McNemar, String>> {
     let (mut b, mut c, mut any) = (0, 0, false);
-    for &s in &r.seeds {
-        let (fast, lewm) = (l.eval(env, "fast-lewm", s), l.eval(env, "lewm", s));
+    for &s in &q.r.seeds {
+        let (fast, lewm) = (l.eval(env, a, q.starts, s), l.eval(env, b_row, q.starts, s));
         let (Ok(f), Ok(m)) = (read_report(&fast), read_report(&lewm)) else {
             continue;
         };
@@ -106,7 +113,7 @@ fn paired(l: &Layout, r: &Recipe, env: &str) -> Option<Result<McNemar, String>> 
 }
 
 /// A p-value to the precision a reader acts on.
-fn show_p(t: &McNemar) -> String {
+pub fn show_p(t: &McNemar) -> String {
     let p = if t.p < 0.001 {
         "< 0.001".to_string()
     } else {
@@ -119,6 +126,7 @@ fn show_p(t: &McNemar) -> String {
 #[derive(Serialize)]
 struct PairedRow {
     env: String,
+    starts: Starts,
     /// Fast-LeWM solved, LeWM did not (episodes, over the seeds).
     b: usize,
     /// LeWM solved, Fast-LeWM did not.
@@ -129,16 +137,18 @@ struct PairedRow {
 #[derive(Serialize)]
 struct Row {
     label: String,
+    starts: Starts,
     per_env: Vec<(String, Option<Cell>)>,
     average: Option<Cell>,
 }
 
-fn table_row(label: &str, envs: &[String], get: impl Fn(&str) -> Option<Cell>) -> Row {
+fn table_row(label: &str, starts: Starts, envs: &[String], get: impl Fn(&str) -> Option<Cell>) -> Row {
     let per_env: Vec<(String, Option<Cell>)> = envs.iter().map(|e| (e.clone(), get(e))).collect();
     let means: Vec<f64> = per_env.iter().filter_map(|(_, c)| c.map(|c| c.mean)).collect();
     let average = if means.len() == envs.len() { cell(&means) } else { None };
     Row {
         label: label.into(),
+        starts,
         per_env,
         // The average over envs has no seed spread of its own.
         average: average.map(|c| Cell { sd: f64::NAN, ..c }),
@@ -246,125 +256,216 @@ fn machine() -> String {
     format!("{cpu}, {cores} cores, {mem}, no GPU used")
 }
 
+/// What a start set means, under its heading.
+fn starts_meaning(s: Starts) -> &'static str {
+    match s {
+        Starts::HeldOut => "Starts and goals from the episodes every model of the env held out of training.",
+        Starts::Train => "LeWM's protocol on the episodes the models trained on (comparable with the paper's).",
+        Starts::All => "LeWM's protocol as written: starts from every episode of the dataset.",
+    }
+}
+
+/// The main table (LeWM, Fast-LeWM, + self-consistency, do-nothing, random) on one start set.
+fn main_rows(l: &Layout, q: Sel, envs: &[String]) -> Vec<Row> {
+    let st = q.starts;
+    vec![
+        table_row("LeWM", st, envs, |e| success(l, q, e, "lewm", |x| x.success)),
+        table_row("Fast-LeWM", st, envs, |e| success(l, q, e, "fast-lewm", |x| x.success)),
+        table_row("Fast-LeWM + self-consistency", st, envs, |e| {
+            success(l, q, e, "fast-lewm-sc", |x| x.success)
+        }),
+        table_row("do-nothing", st, envs, |e| success(l, q, e, "fast-lewm", |x| x.noop_success)),
+        table_row("random", st, envs, |e| success(l, q, e, "fast-lewm", |x| x.random_success)),
+    ]
+}
+
+/// The set-up table: per env its data (simulator, policy, sizes, the do-nothing share of all
+/// its 25-step pairs) and the recipe's model and budget.
+fn setup(r: &Recipe, l: &Layout, envs: &[String]) -> String {
+    let mut md = String::from(
+        "| env | simulator | policy | episodes | frames | image | do-nothing share of all pairs | preset | steps (main / ablation) | batch | lr |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for env in envs {
+        let er = r.env(env);
+        let Ok(ds) = Dataset::open(&l.data(env)) else {
+            continue;
+        };
+        let share = fastlewm_env::make_env(env)
+            .ok()
+            .filter(|e| e.simulator() == ds.meta.simulator)
+            .map(|e| fastlewm_data::noop_share(&ds, |s, g| e.is_success(s, g)))
+            .filter(|(_, n)| *n > 0)
+            .map_or("–".into(), |(k, n)| {
+                let mut cell = format!("{:.1}%", 100.0 * k as f64 / n as f64);
+                if let Some((orig, what)) = original_noop_share(env, &ds, er.full_length) {
+                    let _ = write!(cell, " ({what}: {orig:.1}%)");
+                }
+                cell
+            });
+        let _ = writeln!(
+            md,
+            "| {env} | {} | {}{} | {} | {} | {} px | {share} | `{}` | {} / {} | {} | {:e} |",
+            ds.meta.simulator,
+            ds.meta.policy,
+            if er.full_length { " (full length)" } else { "" },
+            ds.meta.episodes,
+            ds.meta.frames,
+            ds.image_size(),
+            er.preset,
+            er.steps,
+            er.ablation_steps,
+            er.batch,
+            er.lr
+        );
+    }
+    md
+}
+
+/// The original's do-nothing share for a dataset collected as the original collects it
+/// (docs/mujoco.md "do-nothing share"): OGBench's cube-single, episodes run to 200 steps.
+fn original_noop_share(env: &str, ds: &Dataset, full_length: bool) -> Option<(f64, &'static str)> {
+    (env == "cube" && ds.meta.simulator == fastlewm_env::MUJOCO && ds.meta.policy == "oracle" && full_length)
+        .then_some((29.0, "OGBench cube-single-v0"))
+}
+
+/// Host facts the report records: commit, CPU, load average now.
+fn commit() -> String {
+    let out = std::process::Command::new("git")
+        .args(["describe", "--always", "--dirty", "--abbrev=12"])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).trim().to_string(),
+        _ => format!("unknown (fastlewm {})", env!("CARGO_PKG_VERSION")),
+    }
+}
+
+/// `/proc/loadavg`'s three averages.
+pub fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut v = text.split_whitespace().map(|x| x.parse::<f64>().ok());
+    Some([v.next()??, v.next()??, v.next()??])
+}
+
+/// One invocation's facts, for the report's header.
+pub struct Invocation {
+    pub load_at_start: Option<[f64; 3]>,
+    pub seconds: f64,
+}
+
 /// Writes `report.md` and `tables.json` under the suite's root; returns the Markdown.
-pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) -> anyhow::Result<String> {
+pub fn write(
+    a: &Args,
+    r: &Recipe,
+    l: &Layout,
+    timings: &[super::Timing],
+    inv: &Invocation,
+) -> anyhow::Result<String> {
     let envs = &a.envs;
     let ablations = a.variants == "all";
+    let show_load = |l: Option<[f64; 3]>| l.map_or("unknown".into(), |l| format!("{:.2} / {:.2} / {:.2}", l[0], l[1], l[2]));
     let mut md = String::from("# fastlewm suite report\n\n");
     let _ = writeln!(
         md,
-        "Command: `fastlewm {}`  \nMachine: {}  \nPreset: `{}`; training {} steps, batch {}, lr {:e} (the CPU recipe of docs/presets.md); \
-         evaluation: LeWM's protocol, {} episodes per seed, CEM {} x {} ({} elites), budget {} env steps; seeds {:?}; engine {}.\n",
+        "Command: `fastlewm {}`  \nCommit: `{}`  \nMachine: {}  \nLoad average (1 / 5 / 15 min) at this invocation's start: {}; at its end: {}  \n\
+         This invocation: {}; every stage's time and the load at its end are in \"Time per stage\".  \n\
+         Recipe `{}` (docs/presets.md \"Recipes\"); evaluation: LeWM's protocol, {} episodes per seed and start set, CEM {} x {} ({} elites), \
+         budget {} env steps; seeds {:?}; start sets {}; engine {}.\n",
         std::env::args().skip(1).collect::<Vec<_>>().join(" "),
+        commit(),
         machine(),
-        r.preset,
-        r.train_steps,
-        r.batch,
-        r.lr,
+        show_load(inv.load_at_start),
+        show_load(load_average()),
+        super::fmt_duration(inv.seconds),
+        r.name,
         r.eval_episodes,
         r.samples,
         r.iterations,
         r.elites,
         r.budget,
         r.seeds,
+        r.starts.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
         a.engine.name()
     );
-    md += "| env | policy | episodes | frames | image |\n|---|---|---|---|---|\n";
-    for env in envs {
-        if let Ok(ds) = Dataset::open(&l.data(env)) {
-            let _ = writeln!(
-                md,
-                "| {env} | {} | {} | {} | {} px |",
-                ds.meta.policy,
-                ds.meta.episodes,
-                ds.meta.frames,
-                ds.image_size()
-            );
-        }
-    }
+    md += &setup(r, l, envs);
     md += "\nCells: our success rate in % (mean ± sd over seeds when several) with the 95% Wilson interval of all its episodes \
            in square brackets, the paper's (docs/model.md §7) in parentheses. \
            Our datasets, preset and training budget are this machine's, so absolute numbers differ; the relations are what should hold. \
            \"McNemar p\": the exact two-sided McNemar test of Fast-LeWM against LeWM on the same episodes \
-           (b: episodes only Fast-LeWM solved, c: only LeWM, summed over the seeds); a small p says the two differ beyond chance.\n\n";
+           (b: episodes only Fast-LeWM solved, c: only LeWM, summed over the seeds); a small p says the two differ beyond chance. \
+           Held-out starts come from the episodes each run's split.json holds out (the same for every model of an env: one split seed).\n";
 
-    let main = vec![
-        table_row("LeWM", envs, |e| success(l, r, e, "lewm", |x| x.success)),
-        table_row("Fast-LeWM", envs, |e| success(l, r, e, "fast-lewm", |x| x.success)),
-        table_row("Fast-LeWM + self-consistency", envs, |e| {
-            success(l, r, e, "fast-lewm-sc", |x| x.success)
-        }),
-        table_row("do-nothing", envs, |e| {
-            success(l, r, e, "fast-lewm", |x| x.noop_success)
-        }),
-        table_row("random", envs, |e| success(l, r, e, "fast-lewm", |x| x.random_success)),
-    ];
-    md += "## Main results (success %)\n\n";
-    md += &markdown(
-        &main,
-        envs,
-        &paper::MAIN,
-        &[
-            Some("LeWM"),
-            Some("Fast-LeWM"),
-            Some("Fast-LeWM + self-consistency"),
-            None,
-            None,
-        ],
-    );
+    let mut main_tables = Vec::new();
     let mut mcnemar_rows = Vec::new();
-    let mut unpaired = Vec::new();
-    let cells: Vec<String> = envs
-        .iter()
-        .map(|env| match paired(l, r, env) {
-            None => "–".into(),
-            Some(Ok(t)) => {
-                mcnemar_rows.push(PairedRow {
-                    env: env.clone(),
-                    b: t.b,
-                    c: t.c,
-                    p: t.p,
-                });
-                show_p(&t)
-            }
-            Some(Err(e)) => {
-                unpaired.push(e);
-                "not paired".into()
-            }
-        })
-        .collect();
-    let _ = writeln!(md, "| Fast-LeWM vs LeWM, McNemar p | {} | |", cells.join(" | "));
-    for e in unpaired {
-        let _ = writeln!(md, "\nNot paired: {e}");
-    }
-
     let mut ablation = Vec::new();
-    if ablations {
-        let labels = [
-            ("Long-Action LeWM", ABLATION_MODELS[0].0),
-            ("terminal-only", ABLATION_MODELS[1].0),
-            ("full", "fast-lewm"),
-            ("no state token", ABLATION_MODELS[2].0),
-        ];
-        ablation = labels
-            .iter()
-            .map(|(label, key)| table_row(label, envs, |e| success(l, r, e, key, |x| x.success)))
-            .collect();
-        md += "\n## Ablation (success %)\n\n";
+    for &starts in &r.starts {
+        let q = Sel { r, starts };
+        let main = main_rows(l, q, envs);
+        let _ = write!(md, "\n## Main results, {starts} starts (success %)\n\n{}\n\n", starts_meaning(starts));
         md += &markdown(
-            &ablation,
+            &main,
             envs,
-            &paper::ABLATION,
-            &labels.iter().map(|(p, _)| Some(*p)).collect::<Vec<_>>(),
+            &paper::MAIN,
+            &[Some("LeWM"), Some("Fast-LeWM"), Some("Fast-LeWM + self-consistency"), None, None],
         );
+        let mut unpaired = Vec::new();
+        let cells: Vec<String> = envs
+            .iter()
+            .map(|env| match paired(l, q, env, ["fast-lewm", "lewm"]) {
+                None => "–".into(),
+                Some(Ok(t)) => {
+                    mcnemar_rows.push(PairedRow {
+                        env: env.clone(),
+                        starts,
+                        b: t.b,
+                        c: t.c,
+                        p: t.p,
+                    });
+                    show_p(&t)
+                }
+                Some(Err(e)) => {
+                    unpaired.push(e);
+                    "not paired".into()
+                }
+            })
+            .collect();
+        let _ = writeln!(md, "| Fast-LeWM vs LeWM, McNemar p | {} | |", cells.join(" | "));
+        for e in unpaired {
+            let _ = writeln!(md, "\nNot paired: {e}");
+        }
+        main_tables.extend(main);
+        if ablations {
+            let labels = [
+                ("Long-Action LeWM", ABLATION_MODELS[0].0),
+                ("terminal-only", ABLATION_MODELS[1].0),
+                ("full", "fast-lewm"),
+                ("no state token", ABLATION_MODELS[2].0),
+            ];
+            let rows: Vec<Row> = labels
+                .iter()
+                .map(|(label, key)| table_row(label, starts, envs, |e| success(l, q, e, key, |x| x.success)))
+                .collect();
+            let _ = write!(md, "\n### Ablation, {starts} starts (success %)\n\n");
+            md += &markdown(&rows, envs, &paper::ABLATION, &labels.iter().map(|(p, _)| Some(*p)).collect::<Vec<_>>());
+            ablation.extend(rows);
+        }
     }
 
+    let (curve_md, curves) = super::curve::section(r, l, envs)?;
+    md += &curve_md;
+    md += &super::figures::videos_section(r, l, envs);
+
+    let q0 = Sel { r, starts: r.starts[0] };
     let mut efficiency = Vec::new();
-    md += "\n## Efficiency (first seed; per plan and over the whole evaluation)\n\n\
-           | env | model | calls / candidate | plans | dynamics / plan (s) | CEM / plan (s) | dynamics total (s) | CEM total (s) |\n|---|---|---|---|---|---|---|---|\n";
+    let _ = write!(
+        md,
+        "\n## Efficiency (first seed, {} starts; per plan and over the whole evaluation)\n\n\
+         | env | model | calls / candidate | plans | dynamics / plan (s) | CEM / plan (s) | dynamics total (s) | CEM total (s) |\n|---|---|---|---|---|---|---|---|\n",
+        q0.starts
+    );
     for env in envs {
         for (row, label) in [("lewm", "LeWM"), ("fast-lewm", "Fast-LeWM")] {
-            if let Some(rep) = r.seeds.first().and_then(|&s| read_report(&l.eval(env, row, s)).ok()) {
+            if let Some(rep) = reports(l, q0, env, row).into_iter().next() {
                 let t = &rep.timing;
                 let _ = writeln!(
                     md,
@@ -390,10 +491,7 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         }
     }
     for (m, calls, dy, cem) in paper::EFFICIENCY {
-        let _ = writeln!(
-            md,
-            "| two-room (paper, RTX 4090) | {m} | {calls} | | | | {dy:.1} | {cem:.1} |"
-        );
+        let _ = writeln!(md, "| two-room (paper, RTX 4090) | {m} | {calls} | | | | {dy:.1} | {cem:.1} |");
     }
     let speedups: Vec<String> = envs
         .iter()
@@ -410,15 +508,11 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
     let _ = writeln!(
         md,
         "\nFast-LeWM / LeWM dynamics speed-up per plan: {} (paper: 3.9x on a GPU, where it is a latency effect; on a CPU the FLOP ratio bounds it, docs/bench-torch.md).",
-        if speedups.is_empty() {
-            "–".into()
-        } else {
-            speedups.join(", ")
-        }
+        if speedups.is_empty() { "–".into() } else { speedups.join(", ") }
     );
 
     let mut openloop = Vec::new();
-    md += "\n## Open-loop latent error\n\n| env | model | error at first t | error at t = 50 | least-squares slope | intercept | figure |\n|---|---|---|---|---|---|---|\n";
+    md += "\n## Open-loop latent error (validation episodes)\n\n| env | model | error at first t | error at t = 50 | least-squares slope | intercept | figure |\n|---|---|---|---|---|---|---|\n";
     for env in envs {
         for row in openloop_rows(l, env) {
             let _ = writeln!(
@@ -435,88 +529,43 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
         }
     }
 
-    md += "\n## Relations the paper reports, checked on our numbers\n\n";
-    for env in envs {
-        let get = |rows: &[Row], i: usize| {
-            rows.get(i)
-                .and_then(|r| r.per_env.iter().find(|(e, _)| e == env).and_then(|(_, c)| *c))
-        };
-        let (lewm, fast, sc) = (get(&main, 0), get(&main, 1), get(&main, 2));
-        let ol = |label: &str| openloop.iter().find(|o| o.env == *env && o.label == label);
-        let mut checks = Vec::new();
-        if let (Some(l), Some(f)) = (lewm, fast) {
-            checks.push(format!(
-                "Fast-LeWM >= LeWM: {} ({:.0} vs {:.0})",
-                yes(f.mean >= l.mean),
-                f.mean,
-                l.mean
-            ));
-        }
-        if let (Some(f), Some(s)) = (fast, sc) {
-            checks.push(format!(
-                "self-consistency >= Fast-LeWM: {} ({:.0} vs {:.0})",
-                yes(s.mean >= f.mean),
-                s.mean,
-                f.mean
-            ));
-        }
-        if let (Some(l), Some(f)) = (ol("lewm"), ol("fast-lewm")) {
-            checks.push(format!(
-                "lower initial open-loop error: {} ({:.4} vs {:.4})",
-                yes(f.first_error < l.first_error),
-                f.first_error,
-                l.first_error
-            ));
-            if let (Some(ls), Some(fs)) = (l.slope, f.slope) {
-                checks.push(format!("smaller slope: {} ({fs:.2e} vs {ls:.2e})", yes(fs < ls)));
-            }
-        }
-        let _ = writeln!(
-            md,
-            "- {env}: {}",
-            if checks.is_empty() {
-                "not measured yet".into()
-            } else {
-                checks.join("; ")
-            }
-        );
-    }
+    let ol = |env: &str, label: &str| {
+        openloop
+            .iter()
+            .find(|o| o.env == env && o.label == label)
+            .map(|o| (o.first_error, o.slope))
+    };
+    let (relations_md, relations) = super::relations::section(l, r, envs, ablations, &ol);
+    md += &relations_md;
 
     md += &super::planners::section(a, r, l)?;
 
-    md += "\n## Time per stage\n\n| stage | time | this invocation |\n|---|---|---|\n";
-    let mut total = 0.0;
-    for (name, secs, ran) in timings {
-        total += secs;
-        let _ = writeln!(
-            md,
-            "| {name} | {} | {} |",
-            super::fmt_duration(*secs),
-            if *ran { "ran" } else { "skipped (finished earlier)" }
-        );
-    }
-    let _ = writeln!(md, "| all stages | {} | |", super::fmt_duration(total));
+    md += &time_per_stage(l, envs, timings);
 
     #[derive(Serialize)]
     struct Tables<'a> {
         recipe: &'a Recipe,
         main: Vec<Row>,
-        /// Fast-LeWM against LeWM per env (exact McNemar).
+        /// Fast-LeWM against LeWM per env and start set (exact McNemar).
         mcnemar: Vec<PairedRow>,
         ablation: Vec<Row>,
+        curves: Vec<super::curve::Curve>,
         efficiency: Vec<EfficiencyRow>,
         openloop: Vec<OpenLoopRow>,
-        stages: &'a [(String, f64, bool)],
+        relations: Vec<super::relations::Relation>,
+        stages: &'a [super::Timing],
     }
     crate::commands::eval::write_json(
         &l.root.join("tables.json"),
         &Tables {
             recipe: r,
-            main,
+            main: main_tables,
             mcnemar: mcnemar_rows,
             ablation,
+            curves,
             efficiency,
             openloop,
+            relations,
             stages: timings,
         },
     )?;
@@ -525,6 +574,29 @@ pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[(String, f64, bool)]) 
     Ok(md)
 }
 
-fn yes(b: bool) -> &'static str {
-    if b { "yes" } else { "**no**" }
+/// "Time per stage", with the training time of every model (over all invocations) first.
+fn time_per_stage(l: &Layout, envs: &[String], timings: &[super::Timing]) -> String {
+    let mut md = String::from("\n## Training time per model (all invocations)\n\n| env | model | steps | training |\n|---|---|---|---|\n");
+    for env in envs {
+        for (key, _, _) in super::MAIN_MODELS.iter().chain(&ABLATION_MODELS) {
+            if let Some(s) = super::training::read_seconds(&l.run(env, key)) {
+                let _ = writeln!(md, "| {env} | {key} | {} | {} |", s.step, super::fmt_duration(s.seconds));
+            }
+        }
+    }
+    md += "\n## Time per stage\n\n| stage | time | this invocation | load average at its end |\n|---|---|---|---|\n";
+    let mut total = 0.0;
+    for t in timings {
+        total += t.seconds;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} |",
+            t.name,
+            super::fmt_duration(t.seconds),
+            if t.ran { "ran" } else { "skipped (finished earlier)" },
+            t.load.map_or("–".into(), |l| format!("{:.2}", l[0]))
+        );
+    }
+    let _ = writeln!(md, "| all stages | {} | | |", super::fmt_duration(total));
+    md
 }

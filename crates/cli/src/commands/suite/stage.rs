@@ -23,6 +23,16 @@ pub struct Stage {
     pub spec: String,
     /// Relative cost, for the overall ETA.
     pub weight: f64,
+    /// Whether a stage an earlier invocation started (same spec and inputs) but did not finish
+    /// keeps its root for the work to continue (training resumes from its checkpoint).
+    pub resumable: bool,
+}
+
+/// What a started, unfinished stage records, so a resumable stage continues only its own work.
+#[derive(Serialize, Deserialize, PartialEq, Debug)]
+struct Started {
+    spec: String,
+    inputs: u64,
 }
 
 /// What a marker records.
@@ -33,6 +43,9 @@ pub struct Marker {
     pub inputs: u64,
     pub outputs: Vec<(String, u64, u64)>,
     pub seconds: f64,
+    /// The load average (1 / 5 / 15 min) when it finished; absent in older markers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load: Option<[f64; 3]>,
 }
 
 /// FNV-1a over 8-byte words (with the length folded in): stable across Rust versions and
@@ -116,6 +129,10 @@ impl Ledger {
         self.dir.join(format!("{key}.json"))
     }
 
+    fn started_path(&self, st: &Stage) -> PathBuf {
+        self.marker_path(st).with_extension("started")
+    }
+
     /// The marker of a finished, intact stage; None means the stage must run.
     pub fn finished(&self, st: &Stage) -> Option<Marker> {
         let text = std::fs::read_to_string(self.marker_path(st)).ok()?;
@@ -131,12 +148,28 @@ impl Ledger {
         }
         let marker = self.marker_path(st);
         let _ = std::fs::remove_file(&marker);
-        if st.root.is_dir() {
-            std::fs::remove_dir_all(&st.root).map_err(|e| anyhow::anyhow!("{}: {e}", st.root.display()))?;
-        } else if st.root.exists() {
-            std::fs::remove_file(&st.root).map_err(|e| anyhow::anyhow!("{}: {e}", st.root.display()))?;
-        }
         let inputs = inputs_hash(&st.inputs);
+        let started = Started {
+            spec: st.spec.clone(),
+            inputs,
+        };
+        let started_path = self.started_path(st);
+        let continues = st.resumable
+            && std::fs::read_to_string(&started_path)
+                .ok()
+                .and_then(|t| serde_json::from_str::<Started>(&t).ok())
+                .is_some_and(|s| s == started);
+        if !continues {
+            if st.root.is_dir() {
+                std::fs::remove_dir_all(&st.root).map_err(|e| anyhow::anyhow!("{}: {e}", st.root.display()))?;
+            } else if st.root.exists() {
+                std::fs::remove_file(&st.root).map_err(|e| anyhow::anyhow!("{}: {e}", st.root.display()))?;
+            }
+        }
+        std::fs::create_dir_all(&self.dir).map_err(|e| anyhow::anyhow!("{}: {e}", self.dir.display()))?;
+        if st.resumable {
+            crate::commands::eval::write_json(&started_path, &started)?;
+        }
         let t0 = std::time::Instant::now();
         work()?;
         let seconds = t0.elapsed().as_secs_f64();
@@ -148,9 +181,10 @@ impl Ledger {
             inputs,
             outputs,
             seconds,
+            load: super::report::load_average(),
         };
-        std::fs::create_dir_all(&self.dir).map_err(|e| anyhow::anyhow!("{}: {e}", self.dir.display()))?;
         crate::commands::eval::write_json(&marker, &m)?;
+        let _ = std::fs::remove_file(&started_path);
         Ok((seconds, true))
     }
 }
@@ -168,6 +202,7 @@ mod tests {
             inputs: vec![dir.join("in.txt")],
             spec: spec.into(),
             weight: 1.0,
+            resumable: false,
         }
     }
 
@@ -223,5 +258,57 @@ mod tests {
         // Outputs missing after "success" is an error, not a marker.
         assert!(ledger.run(&st, || Ok(())).is_err());
         assert!(ledger.finished(&st).is_none());
+    }
+
+    #[test]
+    fn a_resumable_stage_keeps_its_partial_work_only_for_the_same_spec() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
+        std::fs::write(dir.join("in.txt"), "input").unwrap();
+        let ledger = Ledger {
+            dir: dir.join("stages"),
+        };
+        let st = Stage {
+            resumable: true,
+            ..stage(dir, "steps=3")
+        };
+        // An invocation killed halfway: part of the output written, no marker.
+        let killed = ledger.run(&st, || {
+            std::fs::create_dir_all(dir.join("out"))?;
+            std::fs::write(dir.join("out/part"), "half")?;
+            anyhow::bail!("killed")
+        });
+        assert!(killed.is_err());
+        // The next invocation finds the part and continues from it.
+        let ran = ledger.run(&st, || {
+            assert!(dir.join("out/part").exists(), "partial work removed");
+            std::fs::write(dir.join("out/a.json"), "{}")?;
+            Ok(())
+        });
+        assert!(ran.unwrap().1);
+        assert!(ledger.finished(&st).is_some());
+        assert!(!ledger.started_path(&st).exists());
+        // A stage killed under another spec starts over: nothing of the other run survives.
+        let other = Stage {
+            resumable: true,
+            ..stage(dir, "steps=4")
+        };
+        let _ = ledger.run(&other, || {
+            std::fs::create_dir_all(dir.join("out"))?;
+            std::fs::write(dir.join("out/part4"), "x")?;
+            anyhow::bail!("killed")
+        });
+        let next = Stage {
+            resumable: true,
+            ..stage(dir, "steps=5")
+        };
+        ledger
+            .run(&next, || {
+                assert!(!dir.join("out/part4").exists(), "another spec's partial work kept");
+                std::fs::create_dir_all(dir.join("out"))?;
+                std::fs::write(dir.join("out/a.json"), "{}")?;
+                Ok(())
+            })
+            .unwrap();
     }
 }
