@@ -67,7 +67,10 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let data = out.join("data");
     let (code, stdout, stderr) = quick_eval(&run, &data, &["--beta", "1", "--out", json.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("| two-room | fast-lewm | full | cem | 1 | all (40 ep.) |"), "{stdout}");
+    assert!(
+        stdout.contains("| two-room | fast-lewm | full | cem | 1 | all (40 ep.) |"),
+        "{stdout}"
+    );
     assert!(json.is_file());
     // Held-out starts come from the run's validation episodes (4 of the 40), and --video films
     // the episodes it is asked for, the outcome in the name.
@@ -75,7 +78,14 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
     let (code, stdout, stderr) = quick_eval(
         &run,
         &data,
-        &["--starts", "held-out", "--video", videos.to_str().unwrap(), "--video-episodes", "1"],
+        &[
+            "--starts",
+            "held-out",
+            "--video",
+            videos.to_str().unwrap(),
+            "--video-episodes",
+            "1",
+        ],
     );
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("| held-out (4 ep.) |"), "{stdout}");
@@ -144,7 +154,8 @@ fn quick_demo_runs_end_to_end_and_writes_its_summary() {
         "--planner",
         "grad",
     ];
-    let (code, stdout, stderr) = fastlewm(&[&grad[..], &["--grad-starts", "4", "--steps", "3", "--out", json_s]].concat());
+    let (code, stdout, stderr) =
+        fastlewm(&[&grad[..], &["--grad-starts", "4", "--steps", "3", "--out", json_s]].concat());
     assert_eq!(code, 0, "grad: {stderr}");
     assert!(stdout.contains("| two-room | fast-lewm | full | grad |"), "{stdout}");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

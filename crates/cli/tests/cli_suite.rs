@@ -73,7 +73,10 @@ fn quick_suite_runs_end_to_end_and_resumes() {
     for env in ["two-room", "reacher"] {
         assert!(out.join(format!("openloop/{env}/openloop.png")).is_file());
         // The held-out Fast-LeWM evaluation films its first episode, and the report links it.
-        let videos: Vec<_> = std::fs::read_dir(out.join(format!("videos/{env}"))).unwrap().flatten().collect();
+        let videos: Vec<_> = std::fs::read_dir(out.join(format!("videos/{env}")))
+            .unwrap()
+            .flatten()
+            .collect();
         assert_eq!(videos.len(), 1, "{env}");
         let name = videos[0].file_name().into_string().unwrap();
         assert!(name.starts_with("episode-000-") && name.ends_with(".gif"), "{name}");
@@ -83,12 +86,20 @@ fn quick_suite_runs_end_to_end_and_resumes() {
             &std::fs::read_to_string(out.join(format!("runs/{env}/fast-lewm/split.json"))).unwrap(),
         )
         .unwrap();
-        let held: Vec<u64> = split["validation"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+        let held: Vec<u64> = split["validation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
         let eval: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(out.join(format!("eval/{env}/fast-lewm-held-out-seed42.json"))).unwrap(),
         )
         .unwrap();
-        assert_eq!((eval["starts"].as_str(), eval["start_episodes"].as_u64()), (Some("held-out"), Some(held.len() as u64)));
+        assert_eq!(
+            (eval["starts"].as_str(), eval["start_episodes"].as_u64()),
+            (Some("held-out"), Some(held.len() as u64))
+        );
         assert!(out.join(format!("runs/{env}/fast-lewm/loss.png")).is_file());
     }
 
@@ -107,7 +118,8 @@ fn quick_suite_runs_end_to_end_and_resumes() {
     assert!(stdout.contains("38 stages (1 to run, 37 finished)"), "{stdout}");
     assert!(stdout.contains("] eval reacher lewm held-out seed 42\n"), "{stdout}");
     let redone: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("eval/reacher/lewm-held-out-seed42.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("eval/reacher/lewm-held-out-seed42.json")).unwrap())
+            .unwrap();
     assert_eq!(redone["model"], "lewm");
 
     // More seeds add only their evaluations, and the tables average over them.
@@ -153,7 +165,16 @@ fn the_cpu_recipe_draws_learning_curves() {
     let out = tmp.path().join("suite");
     let o = out.to_str().unwrap();
     let (code, stdout, stderr) = fastlewm(&[
-        "suite", "--quick", "--recipe", "cpu", "--envs", "two-room", "--variants", "full", "--out", o,
+        "suite",
+        "--quick",
+        "--recipe",
+        "cpu",
+        "--envs",
+        "two-room",
+        "--variants",
+        "full",
+        "--out",
+        o,
     ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("] curve two-room fast-lewm step 2"), "{stdout}");
@@ -161,7 +182,10 @@ fn the_cpu_recipe_draws_learning_curves() {
     assert!(report.contains("## Learning curves (held-out starts"), "{report}");
     assert!(report.contains("| two-room | fast-lewm | 2 |"), "{report}");
     assert!(report.contains("| two-room | fast-lewm | 4 |"), "{report}");
-    assert!(report.contains("![two-room learning curve](curves/two-room.png)"), "{report}");
+    assert!(
+        report.contains("![two-room learning curve](curves/two-room.png)"),
+        "{report}"
+    );
     assert!(out.join("curves/two-room.png").is_file());
     let snap = out.join("runs/two-room/lewm/snapshots/step-2");
     for f in ["config.json", "model.safetensors", "split.json", "seconds.json"] {

@@ -22,6 +22,8 @@ pub use dataset::Dataset;
 pub use error::DataError;
 pub use meta::{FORMAT_VERSION, IMPORTED, Meta, NATIVE};
 pub use normalise::ActionStats;
-pub use protocol::{EvalPair, GOAL_OFFSET, Starts, eval_pairs, eval_pairs_of, noop_share, valid_start_rows, valid_start_rows_of};
+pub use protocol::{
+    EvalPair, GOAL_OFFSET, Starts, eval_pairs, eval_pairs_of, noop_share, valid_start_rows, valid_start_rows_of,
+};
 pub use summary::Summary;
 pub use writer::{DatasetSpec, DatasetWriter, Episode};

@@ -94,7 +94,12 @@ pub fn eval_pairs(ds: &Dataset, n: usize, seed: u64) -> Result<Vec<EvalPair>, Da
 
 /// [`eval_pairs`] with the starts drawn from the rows of `episodes` only (all when `None`,
 /// which is exactly [`eval_pairs`]).
-pub fn eval_pairs_of(ds: &Dataset, episodes: Option<&[usize]>, n: usize, seed: u64) -> Result<Vec<EvalPair>, DataError> {
+pub fn eval_pairs_of(
+    ds: &Dataset,
+    episodes: Option<&[usize]>,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<EvalPair>, DataError> {
     let valid = valid_start_rows_of(ds, episodes);
     if valid.len() < n {
         let which = match episodes {

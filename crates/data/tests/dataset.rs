@@ -336,8 +336,15 @@ fn protocol_starts_leave_25_steps_in_the_episode() {
     // Held-out starts: only the chosen episodes' rows, and `None` is the whole-dataset rule.
     assert_eq!(valid_start_rows_of(&ds, Some(&[2, 3])), vec![42, 68, 69]);
     assert_eq!(valid_start_rows_of(&ds, Some(&[1])), Vec::<usize>::new());
-    assert_eq!(eval_pairs_of(&ds, None, 5, 42).unwrap(), eval_pairs(&ds, 5, 42).unwrap());
-    let held: Vec<usize> = eval_pairs_of(&ds, Some(&[0]), 5, 7).unwrap().iter().map(|p| p.start).collect();
+    assert_eq!(
+        eval_pairs_of(&ds, None, 5, 42).unwrap(),
+        eval_pairs(&ds, 5, 42).unwrap()
+    );
+    let held: Vec<usize> = eval_pairs_of(&ds, Some(&[0]), 5, 7)
+        .unwrap()
+        .iter()
+        .map(|p| p.start)
+        .collect();
     assert!(held.iter().all(|&r| r <= 4), "{held:?}");
     let e = eval_pairs_of(&ds, Some(&[2, 3]), 4, 42).unwrap_err().to_string();
     assert!(e.contains("only 3 rows of the 2 chosen episodes"), "{e}");

@@ -16,7 +16,6 @@ use burn::prelude::*;
 use crate::error::ModelError;
 use crate::world_model::{Dynamics, WorldModel};
 
-
 impl WorldModel {
     fn norms(&mut self) -> [&mut BatchNorm; 2] {
         let pred = match &mut self.dynamics {

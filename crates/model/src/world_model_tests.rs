@@ -405,13 +405,23 @@ fn calibration_makes_evaluation_mode_match_training_mode() {
     // Two batches: the mean of each one's statistics.
     let (f2, b2) = clips(&c, 4, 6, &train_dev);
     let one = |f: &Tensor<5, Int>, b: &Tensor<3>| {
-        let m = model.clone().calibrate_batch_norm([(f.clone(), b.clone())]).unwrap().valid();
+        let m = model
+            .clone()
+            .calibrate_batch_norm([(f.clone(), b.clone())])
+            .unwrap()
+            .valid();
         m.projector.norm.running_mean.value()
     };
     let (m1, m2) = (one(&frames, &blocks), one(&f2, &b2));
-    let both = model.calibrate_batch_norm([(frames, blocks), (f2, b2)]).unwrap().valid();
+    let both = model
+        .calibrate_batch_norm([(frames, blocks), (f2, b2)])
+        .unwrap()
+        .valid();
     let mean = (m1 + m2) / 2.0;
-    let d = (both.projector.norm.running_mean.value() - mean).abs().max().into_scalar::<f32>();
+    let d = (both.projector.norm.running_mean.value() - mean)
+        .abs()
+        .max()
+        .into_scalar::<f32>();
     assert!(d < 1e-5, "{d}");
     // Evaluation-device models are refused: they have no training-mode forward.
     let dev = Device::flex();

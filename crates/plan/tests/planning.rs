@@ -286,10 +286,17 @@ fn held_out_starts_come_only_from_the_chosen_episodes() {
     let report = evaluate(&mut model, &planner, &ds, &cfg, &mut |_, _, _| {}, Some(film)).unwrap();
     let used = report.per_episode[1].steps_used;
     assert_eq!(filmed, (0..=used).map(|s| (1, s)).collect::<Vec<_>>());
-    assert_eq!((report.starts, report.start_episodes), (fastlewm_data::Starts::HeldOut, held_out.len()));
+    assert_eq!(
+        (report.starts, report.start_episodes),
+        (fastlewm_data::Starts::HeldOut, held_out.len())
+    );
     for r in &report.per_episode {
         let ep = ds.ep_idx()[r.start_row] as usize;
-        assert!(held_out.contains(&ep) && !train.contains(&ep), "start row {} of episode {ep}", r.start_row);
+        assert!(
+            held_out.contains(&ep) && !train.contains(&ep),
+            "start row {} of episode {ep}",
+            r.start_row
+        );
     }
     let json = serde_json::to_value(&report).unwrap();
     assert_eq!(json["starts"], "held-out");

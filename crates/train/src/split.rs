@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use fastlewm_data::{Dataset, Starts, split_episodes};
 
+use crate::TrainError;
 use crate::run::{RunConfig, RunDir};
 use crate::trainer::dataset_digest;
-use crate::TrainError;
 
 /// The episodes of the run's dataset on each side of its split.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,7 +66,10 @@ impl RunSplit {
         if all != (0..split.episodes).collect::<Vec<_>>() {
             return Err(TrainError::file(
                 &path,
-                format!("train and validation episodes do not partition the {} episodes", split.episodes),
+                format!(
+                    "train and validation episodes do not partition the {} episodes",
+                    split.episodes
+                ),
             ));
         }
         Ok(Some(split))
@@ -97,7 +100,10 @@ pub fn start_episodes(
     let split = match RunSplit::read(&run)? {
         Some(s) => {
             if s.dataset_digest != trained_on {
-                return Err(TrainError::file(&run.split(), "is of another dataset than config.json names"));
+                return Err(TrainError::file(
+                    &run.split(),
+                    "is of another dataset than config.json names",
+                ));
             }
             s
         }
@@ -116,7 +122,10 @@ pub fn start_episodes(
         (Starts::Train, true) => Ok(Some(split.train)),
         (Starts::Train, false) => Err(TrainError::file(
             &ds.dir,
-            format!("is not the dataset the run trained on ({}): --starts train needs that one", cfg.dataset),
+            format!(
+                "is not the dataset the run trained on ({}): --starts train needs that one",
+                cfg.dataset
+            ),
         )),
         (Starts::HeldOut, true) if split.validation.is_empty() => Err(TrainError::file(
             &ds.dir,

@@ -231,9 +231,12 @@ fn never_checkpointed(out: &Path) -> bool {
         return false;
     };
     run.config().is_file()
-        && entries
-            .flatten()
-            .all(|e| matches!(e.file_name().to_str(), Some("config.json" | "metrics.csv" | "split.json")))
+        && entries.flatten().all(|e| {
+            matches!(
+                e.file_name().to_str(),
+                Some("config.json" | "metrics.csv" | "split.json")
+            )
+        })
 }
 
 /// The optimizer of a run: PyTorch's AdamW defaults (betas 0.9/0.999, eps 1e-8) with the run's

@@ -319,18 +319,34 @@ fn check_split(run: &Path, ds: &Dataset, other: &Dataset) {
     assert_eq!(split, RunSplit::of(&cfg, ds));
     assert_eq!((split.episodes, split.validation.len()), (30, 3), "10% of 30 held out");
     assert_eq!(start_episodes(run, &cfg, ds, Starts::All).unwrap(), None);
-    assert_eq!(start_episodes(run, &cfg, ds, Starts::Train).unwrap(), Some(split.train.clone()));
-    assert_eq!(start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(), Some(split.validation.clone()));
+    assert_eq!(
+        start_episodes(run, &cfg, ds, Starts::Train).unwrap(),
+        Some(split.train.clone())
+    );
+    assert_eq!(
+        start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(),
+        Some(split.validation.clone())
+    );
     // Every episode of a dataset the run never saw is held out; training starts need its own.
-    assert_eq!(start_episodes(run, &cfg, other, Starts::HeldOut).unwrap(), Some((0..31).collect()));
+    assert_eq!(
+        start_episodes(run, &cfg, other, Starts::HeldOut).unwrap(),
+        Some((0..31).collect())
+    );
     let e = start_episodes(run, &cfg, other, Starts::Train).unwrap_err().to_string();
     assert!(e.contains("is not the dataset the run trained on"), "{e}");
     // A run from before split.json recomputes the same split.
     let saved = std::fs::read(dir.split()).unwrap();
     std::fs::remove_file(dir.split()).unwrap();
-    assert_eq!(start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(), Some(split.validation.clone()));
+    assert_eq!(
+        start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(),
+        Some(split.validation.clone())
+    );
     // A damaged split is an error naming the file, never a silent other split.
-    std::fs::write(dir.split(), br#"{"dataset":"x","dataset_digest":1,"episodes":3,"val_fraction":0.1,"seed":5,"train":[0],"validation":[1]}"#).unwrap();
+    std::fs::write(
+        dir.split(),
+        br#"{"dataset":"x","dataset_digest":1,"episodes":3,"val_fraction":0.1,"seed":5,"train":[0],"validation":[1]}"#,
+    )
+    .unwrap();
     let e = start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap_err().to_string();
     assert!(e.contains("split.json") && e.contains("do not partition"), "{e}");
     std::fs::write(dir.split(), saved).unwrap();
@@ -339,7 +355,9 @@ fn check_split(run: &Path, ds: &Dataset, other: &Dataset) {
         dataset_digest: None,
         ..cfg.clone()
     };
-    let e = start_episodes(run, &imported, ds, Starts::HeldOut).unwrap_err().to_string();
+    let e = start_episodes(run, &imported, ds, Starts::HeldOut)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--starts all"), "{e}");
 }
 

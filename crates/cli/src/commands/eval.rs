@@ -1,7 +1,7 @@
 use std::path::{Path, PathBuf};
 
-use fastlewm_data::{Dataset, Starts};
 use fastlewm_analysis::video::EpisodeVideo;
+use fastlewm_data::{Dataset, Starts};
 use fastlewm_plan::{EvalConfig, EvalReport, evaluate, markdown_table};
 
 use super::planner_args::PlannerArgs;

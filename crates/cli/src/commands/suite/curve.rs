@@ -124,7 +124,9 @@ pub fn points(r: &Recipe, l: &Layout, env: &str, key: &str) -> Vec<CurvePoint> {
         })
         .collect();
     if let Ok(rep) = read_report(&l.eval(env, key, curve_starts(r), r.seeds[0])) {
-        let secs = training::read_seconds(&run).filter(|s| s.step == er.steps).map(|s| s.seconds);
+        let secs = training::read_seconds(&run)
+            .filter(|s| s.step == er.steps)
+            .map(|s| s.seconds);
         v.push(point(er.steps, secs, &val, &rep));
     }
     v

@@ -49,7 +49,10 @@ pub fn learning_curve(
             ]
         })
         .unwrap_or_default();
-    let title = format!("{env}: success on {} starts against training steps", super::curve::curve_starts(r));
+    let title = format!(
+        "{env}: success on {} starts against training steps",
+        super::curve::curve_starts(r)
+    );
     write_learning_curve(png, &title, &lines, &references).map_err(|e| anyhow::anyhow!(e))
 }
 

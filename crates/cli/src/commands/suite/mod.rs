@@ -122,7 +122,10 @@ impl Layout {
     }
     /// A learning-curve point: `model`'s snapshot at `step`, held-out starts.
     pub fn curve(&self, env: &str, model: &str, step: u64) -> PathBuf {
-        self.root.join("curve").join(env).join(format!("{model}-step{step}.json"))
+        self.root
+            .join("curve")
+            .join(env)
+            .join(format!("{model}-step{step}.json"))
     }
     pub fn videos(&self, env: &str) -> PathBuf {
         self.root.join("videos").join(env)
@@ -162,7 +165,11 @@ fn collect_stage<'a>(
             r.image_size,
             a.seed,
             if r.full_length { " full-length" } else { "" },
-            if sim == fastlewm_data::NATIVE { String::new() } else { format!(" sim={sim}") }
+            if sim == fastlewm_data::NATIVE {
+                String::new()
+            } else {
+                format!(" sim={sim}")
+            }
         ),
         weight: 1.0,
         resumable: false,
@@ -182,7 +189,10 @@ fn collect_stage<'a>(
         let pb = bar(episodes as u64, "episodes");
         let meta = collect(&cfg, |e, _| pb.set_position(e as u64))?;
         pb.finish_and_clear();
-        println!("      {} episodes, {} frames on {}", meta.episodes, meta.frames, meta.simulator);
+        println!(
+            "      {} episodes, {} frames on {}",
+            meta.episodes, meta.frames, meta.simulator
+        );
         Ok(())
     });
     Ok((st, work))
@@ -218,7 +228,11 @@ fn train_stage<'a>(
             r.batch,
             r.lr,
             a.seed,
-            if snapshots.is_empty() { String::new() } else { format!(" snapshots={snapshots:?}") }
+            if snapshots.is_empty() {
+                String::new()
+            } else {
+                format!(" snapshots={snapshots:?}")
+            }
         ),
         weight: train_weight(model, steps),
         resumable: true,
@@ -270,8 +284,8 @@ fn eval_stage<'a>(a: &'a Args, r: &'a Recipe, l: &Layout, env: &'a str, e: EvalS
     let (data, run, out) = (l.data(env), l.run(env, model), l.eval(env, row, starts, seed));
     let dir = RunDir::new(&run);
     // The first seed's held-out Fast-LeWM evaluation films its first episodes for the report.
-    let video = (row == "fast-lewm" && starts == Starts::HeldOut && seed == r.seeds[0] && r.videos > 0)
-        .then(|| l.videos(env));
+    let video =
+        (row == "fast-lewm" && starts == Starts::HeldOut && seed == r.seeds[0] && r.videos > 0).then(|| l.videos(env));
     let mut outputs = vec![out.clone()];
     outputs.extend(video.clone());
     let st = Stage {
@@ -290,7 +304,11 @@ fn eval_stage<'a>(a: &'a Args, r: &'a Recipe, l: &Layout, env: &'a str, e: EvalS
             r.elites,
             r.budget,
             a.engine.name(),
-            if video.is_some() { format!(" videos={}", r.videos) } else { String::new() }
+            if video.is_some() {
+                format!(" videos={}", r.videos)
+            } else {
+                String::new()
+            }
         ),
         weight: eval_weight(r, model, beta, r.eval_episodes),
         resumable: false,

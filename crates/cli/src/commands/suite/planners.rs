@@ -132,7 +132,11 @@ pub fn stage<'a>(
             r.budget,
             a.engine.name(),
             // Older directories' stages ran on every episode's starts.
-            if starts == Starts::All { String::new() } else { format!(" starts={starts}") }
+            if starts == Starts::All {
+                String::new()
+            } else {
+                format!(" starts={starts}")
+            }
         ),
         weight: if model == "lewm" { 4.0 } else { 2.0 } * r.eval_episodes as f64 / 50.0,
         resumable: false,

@@ -176,7 +176,10 @@ impl EnvRecipe {
     /// The training steps of the snapshots on the learning curve, the last step excluded.
     pub fn snapshot_steps(&self) -> Vec<u64> {
         let d = self.snapshot_spacing();
-        (1..=self.curve_points as u64).map(|k| k * d).filter(|&s| s < self.steps).collect()
+        (1..=self.curve_points as u64)
+            .map(|k| k * d)
+            .filter(|&s| s < self.steps)
+            .collect()
     }
 }
 

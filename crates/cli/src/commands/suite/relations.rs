@@ -56,7 +56,10 @@ fn ablation_order(l: &Layout, q: Sel, env: &str) -> [Verdict; 2] {
     };
     let detail = format!(
         "full {full:.0}, {}",
-        abl.iter().map(|(k, v)| format!("{k} {v:.0}")).collect::<Vec<_>>().join(", ")
+        abl.iter()
+            .map(|(k, v)| format!("{k} {v:.0}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     // ABLATION_MODELS[0] is Long-Action LeWM.
     let long = abl[0].1;
@@ -82,13 +85,23 @@ type Verdict = (Option<bool>, String);
 pub type OpenLoopOf<'a> = &'a dyn Fn(&str, &str) -> Option<(f64, Option<f64>)>;
 
 /// The relations table; `openloop(env, label)` gives (first error, slope) of a curve.
-pub fn section(l: &Layout, r: &Recipe, envs: &[String], ablations: bool, openloop: OpenLoopOf) -> (String, Vec<Relation>) {
+pub fn section(
+    l: &Layout,
+    r: &Recipe,
+    envs: &[String],
+    ablations: bool,
+    openloop: OpenLoopOf,
+) -> (String, Vec<Relation>) {
     let mut out = Vec::new();
     let mut md = format!(
         "\n## The paper's relations, tested\n\nEach cell: whether the relation holds on our numbers, with them; success relations per start set, \
          the paired test where two models ran on the same episodes (a relation that holds with p >= 0.05 is within chance).\n\n\
          | env | relation | {} |\n|---|---|{}\n",
-        r.starts.iter().map(|s| format!("{s} starts")).collect::<Vec<_>>().join(" | "),
+        r.starts
+            .iter()
+            .map(|s| format!("{s} starts"))
+            .collect::<Vec<_>>()
+            .join(" | "),
         "---|".repeat(r.starts.len())
     );
     for env in envs {
@@ -135,7 +148,11 @@ pub fn section(l: &Layout, r: &Recipe, envs: &[String], ablations: bool, openloo
                     format!("{fe:.4} vs {le:.4}"),
                 ),
                 match (fs, ls) {
-                    (Some(fs), Some(ls)) => ("smaller open-loop slope".into(), Some(fs < ls), format!("{fs:.2e} vs {ls:.2e}")),
+                    (Some(fs), Some(ls)) => (
+                        "smaller open-loop slope".into(),
+                        Some(fs < ls),
+                        format!("{fs:.2e} vs {ls:.2e}"),
+                    ),
                     _ => ("smaller open-loop slope".into(), None, "no fit".into()),
                 },
             ],

@@ -274,8 +274,12 @@ fn main_rows(l: &Layout, q: Sel, envs: &[String]) -> Vec<Row> {
         table_row("Fast-LeWM + self-consistency", st, envs, |e| {
             success(l, q, e, "fast-lewm-sc", |x| x.success)
         }),
-        table_row("do-nothing", st, envs, |e| success(l, q, e, "fast-lewm", |x| x.noop_success)),
-        table_row("random", st, envs, |e| success(l, q, e, "fast-lewm", |x| x.random_success)),
+        table_row("do-nothing", st, envs, |e| {
+            success(l, q, e, "fast-lewm", |x| x.noop_success)
+        }),
+        table_row("random", st, envs, |e| {
+            success(l, q, e, "fast-lewm", |x| x.random_success)
+        }),
     ]
 }
 
@@ -354,16 +358,11 @@ pub struct Invocation {
 }
 
 /// Writes `report.md` and `tables.json` under the suite's root; returns the Markdown.
-pub fn write(
-    a: &Args,
-    r: &Recipe,
-    l: &Layout,
-    timings: &[super::Timing],
-    inv: &Invocation,
-) -> anyhow::Result<String> {
+pub fn write(a: &Args, r: &Recipe, l: &Layout, timings: &[super::Timing], inv: &Invocation) -> anyhow::Result<String> {
     let envs = &a.envs;
     let ablations = a.variants == "all";
-    let show_load = |l: Option<[f64; 3]>| l.map_or("unknown".into(), |l| format!("{:.2} / {:.2} / {:.2}", l[0], l[1], l[2]));
+    let show_load =
+        |l: Option<[f64; 3]>| l.map_or("unknown".into(), |l| format!("{:.2} / {:.2} / {:.2}", l[0], l[1], l[2]));
     let mut md = String::from("# fastlewm suite report\n\n");
     let _ = writeln!(
         md,
@@ -401,12 +400,22 @@ pub fn write(
     for &starts in &r.starts {
         let q = Sel { r, starts };
         let main = main_rows(l, q, envs);
-        let _ = write!(md, "\n## Main results, {starts} starts (success %)\n\n{}\n\n", starts_meaning(starts));
+        let _ = write!(
+            md,
+            "\n## Main results, {starts} starts (success %)\n\n{}\n\n",
+            starts_meaning(starts)
+        );
         md += &markdown(
             &main,
             envs,
             &paper::MAIN,
-            &[Some("LeWM"), Some("Fast-LeWM"), Some("Fast-LeWM + self-consistency"), None, None],
+            &[
+                Some("LeWM"),
+                Some("Fast-LeWM"),
+                Some("Fast-LeWM + self-consistency"),
+                None,
+                None,
+            ],
         );
         let mut unpaired = Vec::new();
         let cells: Vec<String> = envs
@@ -446,7 +455,12 @@ pub fn write(
                 .map(|(label, key)| table_row(label, starts, envs, |e| success(l, q, e, key, |x| x.success)))
                 .collect();
             let _ = write!(md, "\n### Ablation, {starts} starts (success %)\n\n");
-            md += &markdown(&rows, envs, &paper::ABLATION, &labels.iter().map(|(p, _)| Some(*p)).collect::<Vec<_>>());
+            md += &markdown(
+                &rows,
+                envs,
+                &paper::ABLATION,
+                &labels.iter().map(|(p, _)| Some(*p)).collect::<Vec<_>>(),
+            );
             ablation.extend(rows);
         }
     }
@@ -491,7 +505,10 @@ pub fn write(
         }
     }
     for (m, calls, dy, cem) in paper::EFFICIENCY {
-        let _ = writeln!(md, "| two-room (paper, RTX 4090) | {m} | {calls} | | | | {dy:.1} | {cem:.1} |");
+        let _ = writeln!(
+            md,
+            "| two-room (paper, RTX 4090) | {m} | {calls} | | | | {dy:.1} | {cem:.1} |"
+        );
     }
     let speedups: Vec<String> = envs
         .iter()
@@ -508,7 +525,11 @@ pub fn write(
     let _ = writeln!(
         md,
         "\nFast-LeWM / LeWM dynamics speed-up per plan: {} (paper: 3.9x on a GPU, where it is a latency effect; on a CPU the FLOP ratio bounds it, docs/bench-torch.md).",
-        if speedups.is_empty() { "–".into() } else { speedups.join(", ") }
+        if speedups.is_empty() {
+            "–".into()
+        } else {
+            speedups.join(", ")
+        }
     );
 
     let mut openloop = Vec::new();
@@ -576,11 +597,18 @@ pub fn write(
 
 /// "Time per stage", with the training time of every model (over all invocations) first.
 fn time_per_stage(l: &Layout, envs: &[String], timings: &[super::Timing]) -> String {
-    let mut md = String::from("\n## Training time per model (all invocations)\n\n| env | model | steps | training |\n|---|---|---|---|\n");
+    let mut md = String::from(
+        "\n## Training time per model (all invocations)\n\n| env | model | steps | training |\n|---|---|---|---|\n",
+    );
     for env in envs {
         for (key, _, _) in super::MAIN_MODELS.iter().chain(&ABLATION_MODELS) {
             if let Some(s) = super::training::read_seconds(&l.run(env, key)) {
-                let _ = writeln!(md, "| {env} | {key} | {} | {} |", s.step, super::fmt_duration(s.seconds));
+                let _ = writeln!(
+                    md,
+                    "| {env} | {key} | {} | {} |",
+                    s.step,
+                    super::fmt_duration(s.seconds)
+                );
             }
         }
     }

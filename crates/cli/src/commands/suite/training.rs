@@ -118,7 +118,11 @@ pub fn train_model(
     t.val_every = (spacing / 2).max(1);
     let run = RunDir::new(out);
     let resume = run.resume_state().is_file();
-    let before = if resume { read_seconds(out).map_or(0.0, |s| s.seconds) } else { 0.0 };
+    let before = if resume {
+        read_seconds(out).map_or(0.0, |s| s.seconds)
+    } else {
+        0.0
+    };
     let req = TrainRequest {
         model,
         train: t,
