@@ -29,11 +29,13 @@ impl WorldModel {
     /// training-mode forward of each clip batch (frames, action blocks) of `batches`, at the
     /// current weights; parameters are untouched. The model must be on an autodiff device (the
     /// training-mode forward); the batches should be training clips, seeded by the caller so
-    /// that dropout is reproducible.
+    /// that dropout is reproducible. burn shares running statistics between clones of a
+    /// module, so clones of this model see the new statistics too.
     pub fn calibrate_batch_norm(
         mut self,
         batches: impl IntoIterator<Item = (Tensor<5, Int>, Tensor<3>)>,
     ) -> Result<Self, ModelError> {
+        let momentum = self.norms().map(|n| n.momentum);
         for (i, (frames, actions)) in batches.into_iter().enumerate() {
             if !frames.device().is_autodiff() {
                 return Err(ModelError::InvalidConfig(
@@ -46,8 +48,8 @@ impl WorldModel {
             }
             let _ = self.loss(frames, actions)?;
         }
-        for n in self.norms() {
-            n.momentum = crate::projector::MOMENTUM;
+        for (n, m) in self.norms().into_iter().zip(momentum) {
+            n.momentum = m;
         }
         // Fold the pending per-thread updates into the kept values.
         let _ = self.valid();

@@ -12,7 +12,7 @@ mod trainer;
 pub use clip::{clip_global_norm, global_norm};
 pub use error::TrainError;
 pub use run::{ClipLengths, RunConfig, RunDir, TrainConfig};
-pub use split::{RunSplit, start_episodes};
+pub use split::{Collection, RunSplit, start_episodes};
 pub use trainer::{
     CALIBRATION_BATCHES, Observer, Silent, StepLoss, StepMetrics, StepResult, TrainOutcome, TrainRequest, ValMetrics,
     batch_tensors, calibrate, cpu_device, epoch_steps, optimizer, split_clips, train, train_step, validate,

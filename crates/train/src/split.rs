@@ -29,6 +29,29 @@ pub struct RunSplit {
     pub train: Vec<usize>,
     /// Episode ids held out (validation), ascending.
     pub validation: Vec<usize>,
+    /// How the dataset was collected (absent in splits written before it was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collection: Option<Collection>,
+}
+
+/// What makes two collections' episodes the same: collection draws episode `e` from the policy,
+/// the seed and the simulator alone, so a dataset collected with all three equal repeats the
+/// training episodes, whatever its size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Collection {
+    pub policy: String,
+    pub seed: u64,
+    pub simulator: String,
+}
+
+impl Collection {
+    pub fn of(ds: &Dataset) -> Collection {
+        Collection {
+            policy: ds.meta.policy.clone(),
+            seed: ds.meta.seed,
+            simulator: ds.meta.simulator.clone(),
+        }
+    }
 }
 
 impl RunSplit {
@@ -43,6 +66,7 @@ impl RunSplit {
             seed: cfg.train.seed,
             train,
             validation,
+            collection: Some(Collection::of(ds)),
         }
     }
 
@@ -105,6 +129,15 @@ pub fn start_episodes(
                     "is of another dataset than config.json names",
                 ));
             }
+            if (s.val_fraction, s.seed) != (cfg.train.val_fraction, cfg.train.seed) {
+                return Err(TrainError::file(
+                    &run.split(),
+                    format!(
+                        "records val_fraction {} and seed {}, config.json {} and {}: not this run's split",
+                        s.val_fraction, s.seed, cfg.train.val_fraction, cfg.train.seed
+                    ),
+                ));
+            }
             s
         }
         None if same => RunSplit::of(cfg, ds),
@@ -116,6 +149,7 @@ pub fn start_episodes(
             seed: cfg.train.seed,
             train: vec![],
             validation: vec![],
+            collection: Dataset::open(Path::new(&cfg.dataset)).ok().map(|d| Collection::of(&d)),
         },
     };
     match (starts, same) {
@@ -132,6 +166,14 @@ pub fn start_episodes(
             "the run held out no episode of it (--val-fraction 0): --starts held-out needs another dataset",
         )),
         (Starts::HeldOut, true) => Ok(Some(split.validation)),
+        (Starts::HeldOut, false) if split.collection.as_ref() == Some(&Collection::of(ds)) => Err(TrainError::file(
+            &ds.dir,
+            format!(
+                "was collected with the policy, seed and simulator of the run's training data ({}): its episodes repeat \
+                 the training episodes; collect the held-out data with another --seed",
+                cfg.dataset
+            ),
+        )),
         (Starts::HeldOut, false) => Ok(Some((0..ds.episodes()).collect())),
         (Starts::All, _) => unreachable!("returned above"),
     }

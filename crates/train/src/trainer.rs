@@ -349,14 +349,11 @@ pub fn calibrate(
     let device = base.clone().autodiff();
     let mut sampler = ClipSampler::new(index.clone(), cfg.batch_size, cfg.seed ^ 0xca1b);
     let n = sampler.batches_per_epoch().clamp(1, CALIBRATION_BATCHES);
-    let mut batches = Vec::with_capacity(n);
-    for i in 0..n {
-        batches.push(batch_tensors(sampler.batch(ds, stats, i as u64), &device));
-    }
-    let seeded = batches.into_iter().enumerate().map(|(i, b)| {
+    // One batch in memory at a time (paper-size batches on a GPU are large).
+    let seeded = (0..n).map(|i| {
         cpu_device().seed(step_seed(cfg.seed ^ 0xca1b, i as u64));
         base.seed(step_seed(cfg.seed ^ 0xca1b, i as u64));
-        b
+        batch_tensors(sampler.batch(ds, stats, i as u64), &device)
     });
     Ok(model.calibrate_batch_norm(seeded)?)
 }
@@ -557,7 +554,7 @@ pub fn train(out: &Path, ds: &Dataset, req: &TrainRequest, obs: &mut dyn Observe
             .map_err(|e| TrainError::file(&run.metrics(), e))?;
             obs.step(&last);
         }
-        let val_due = done % val_every == 0 || done == t.total_steps;
+        let val_due = (done % val_every == 0 || done == t.total_steps) && !val_index.is_empty();
         let checkpoint_due = done % t.checkpoint_every.max(1) == 0 || done == end;
         if val_due || checkpoint_due {
             // What validation measures and checkpoints keep is the evaluation-mode model:

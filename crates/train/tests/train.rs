@@ -327,15 +327,43 @@ fn check_split(run: &Path, ds: &Dataset, other: &Dataset) {
         start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(),
         Some(split.validation.clone())
     );
-    // Every episode of a dataset the run never saw is held out; training starts need its own.
-    assert_eq!(
-        start_episodes(run, &cfg, other, Starts::HeldOut).unwrap(),
-        Some((0..31).collect())
-    );
+    // Another dataset collected with the training data's policy, seed and simulator repeats
+    // its episodes (31 here, 30 of them trained on): not held out.
+    let e = start_episodes(run, &cfg, other, Starts::HeldOut)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("repeat") && e.contains("another --seed"), "{e}");
     let e = start_episodes(run, &cfg, other, Starts::Train).unwrap_err().to_string();
     assert!(e.contains("is not the dataset the run trained on"), "{e}");
-    // A run from before split.json recomputes the same split.
+    // Every episode of a dataset collected with another seed is held out.
+    let fresh_dir = run.parent().unwrap().join("fresh");
+    let cfg_fresh = CollectConfig {
+        env: "two-room".into(),
+        policy: "expert".into(),
+        episodes: 6,
+        image_size: 64,
+        seed: 12,
+        max_steps: None,
+        full_length: false,
+        out: fresh_dir.clone(),
+        overwrite: false,
+    };
+    collect(&cfg_fresh, |_, _| {}).unwrap();
+    let fresh = Dataset::open(&fresh_dir).unwrap();
+    assert_eq!(
+        start_episodes(run, &cfg, &fresh, Starts::HeldOut).unwrap(),
+        Some((0..6).collect())
+    );
+    // A split that is not of this config is refused by name.
     let saved = std::fs::read(dir.split()).unwrap();
+    let mut edited = cfg.clone();
+    edited.train.seed += 1;
+    let e = start_episodes(run, &edited, ds, Starts::HeldOut)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("split.json") && e.contains("not this run's split"), "{e}");
+    std::fs::write(dir.split(), &saved).unwrap();
+    // A run from before split.json recomputes the same split.
     std::fs::remove_file(dir.split()).unwrap();
     assert_eq!(
         start_episodes(run, &cfg, ds, Starts::HeldOut).unwrap(),

@@ -185,8 +185,15 @@ impl Films<'_> {
         let (Some(dir), Some((episode, video))) = (self.dir, self.current.borrow_mut().take()) else {
             return;
         };
-        let outcome = if success { "success" } else { "failure" };
-        let path = dir.join(format!("episode-{episode:03}-{outcome}.gif"));
+        let name = |outcome: &str| dir.join(format!("episode-{episode:03}-{outcome}.gif"));
+        let (path, other) = if success {
+            (name("success"), name("failure"))
+        } else {
+            (name("failure"), name("success"))
+        };
+        // This episode's video from an earlier evaluation with the other outcome (fastlewm's
+        // own file, by its name) would contradict the new one.
+        let _ = std::fs::remove_file(other);
         let written = std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))
             .and_then(|_| video.write(&path, success).map_err(|e| anyhow::anyhow!(e)));
@@ -209,6 +216,14 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<
 pub fn run(a: Args) -> anyhow::Result<()> {
     for out in a.out.iter().chain(&a.video) {
         fastlewm_data::replace::check_outside(out, &[&a.run, &a.data])?;
+    }
+    anyhow::ensure!(
+        a.video.is_none() || a.seeds.is_empty(),
+        "--video films one evaluation: give one --seed, not --seeds"
+    );
+    if let Some(dir) = &a.video {
+        // An unwritable directory fails now, not after the whole evaluation.
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     }
     if a.seeds.is_empty() {
         let report = evaluate_run(&a)?;

@@ -242,7 +242,15 @@ fn train_stage<'a>(
         let config = model_config(model, variant, &r.preset, ds.action_dim())?;
         let (kind, variant) = config.names();
         let device = crate::engine::open_device(a.engine.device.device)?;
-        let o = training::train_model(&out, &ds, config, r, steps, a.seed, &device)?;
+        let o = training::train_model(
+            &out,
+            &ds,
+            config,
+            r,
+            (steps, main && r.curve_points > 0),
+            a.seed,
+            &device,
+        )?;
         println!(
             "      loss {:.4}, validation prediction {}",
             o.last.loss,

@@ -95,42 +95,67 @@ impl Observer for SnapshotObserver<'_> {
     }
 }
 
+/// The step of the checkpoint a run in `out` would resume from, if it has one.
+fn checkpoint_step(run: &RunDir) -> Option<u64> {
+    let text = std::fs::read_to_string(run.resume_state()).ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["step"].as_u64()
+}
+
 /// Trains `model` on `ds` into `out` with the env's recipe, continuing a run an earlier
 /// invocation left there (the ledger keeps a started stage's directory when its spec is
-/// unchanged).
+/// unchanged). A left-over run it cannot continue exactly (no complete checkpoint, or a
+/// learning-curve snapshot missing before its checkpoint) starts over: `out` is the suite's own
+/// stage directory. `curve`: whether the run keeps the learning curve's snapshots.
 pub fn train_model(
     out: &Path,
     ds: &Dataset,
     model: ModelConfig,
     r: &EnvRecipe,
-    steps: u64,
+    (steps, curve): (u64, bool),
     seed: u64,
     device: &ComputeDevice,
 ) -> anyhow::Result<TrainOutcome> {
     let mut t = TrainConfig::paper_defaults(r.batch, steps, seed).with_recipe_clips(&model);
     t.lr = r.lr;
     t.log_every = 5;
-    let curve = steps == r.steps;
     let spacing = if curve { r.snapshot_spacing() } else { steps };
     // Snapshot steps are multiples of the spacing, so checkpoints land on them; a killed run
     // loses at most one spacing.
     t.checkpoint_every = spacing;
     t.val_every = (spacing / 2).max(1);
+    let snapshot_steps = if curve { r.snapshot_steps() } else { vec![] };
     let run = RunDir::new(out);
-    let resume = run.resume_state().is_file();
-    let before = if resume {
-        read_seconds(out).map_or(0.0, |s| s.seconds)
-    } else {
-        0.0
+    let resumable = checkpoint_step(&run).filter(|&at| {
+        snapshot_steps
+            .iter()
+            .filter(|&&s| s <= at)
+            .all(|&s| snapshot(out, s).join("model.safetensors").is_file())
+    });
+    if resumable.is_none() && out.exists() {
+        println!(
+            "      {}: no checkpoint to continue exactly from, starting over",
+            out.display()
+        );
+        std::fs::remove_dir_all(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    }
+    let before = match (resumable, read_seconds(out)) {
+        (None, _) => 0.0,
+        (Some(at), Some(s)) if s.step == at => s.seconds,
+        (Some(at), s) => {
+            eprintln!(
+                "warning: {}: records no training time up to step {at}; the reported time leaves it out",
+                seconds_path(out).display()
+            );
+            s.map_or(0.0, |s| s.seconds)
+        }
     };
     let req = TrainRequest {
         model,
         train: t,
-        resume,
+        resume: resumable.is_some(),
         stop_after: None,
         device: device.device.clone(),
     };
-    let snapshot_steps = if curve { r.snapshot_steps() } else { vec![] };
     let mut obs = SnapshotObserver {
         bar: BarObserver {
             pb: bar(steps, "steps"),
@@ -148,4 +173,59 @@ pub fn train_model(
         return Err(e);
     }
     Ok(outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fastlewm_data::{CollectConfig, collect};
+
+    /// A left-over run the trainer cannot continue exactly (its learning-curve snapshot lost
+    /// after the checkpoint past it, or no checkpoint at all) starts over and ends complete,
+    /// instead of failing on every later invocation.
+    #[test]
+    fn a_run_left_without_its_snapshot_or_checkpoint_starts_over() {
+        let tmp = tempfile::tempdir().unwrap();
+        let data = tmp.path().join("data");
+        let cfg = CollectConfig {
+            env: "two-room".into(),
+            policy: "expert".into(),
+            episodes: 12,
+            image_size: 64,
+            seed: 3,
+            max_steps: None,
+            full_length: false,
+            out: data.clone(),
+            overwrite: false,
+        };
+        collect(&cfg, |_, _| {}).unwrap();
+        let ds = Dataset::open(&data).unwrap();
+        let r = EnvRecipe {
+            episodes: 12,
+            image_size: 64,
+            full_length: false,
+            preset: "tiny".into(),
+            steps: 4,
+            ablation_steps: 4,
+            batch: 2,
+            lr: 1e-3,
+            curve_points: 1,
+        };
+        let model = ModelConfig::preset("tiny", fastlewm_model::ModelKind::Lewm, 2).unwrap();
+        let device = crate::engine::open_device(fastlewm_model::device::DeviceChoice::Cpu).unwrap();
+        let run = tmp.path().join("run");
+        let go = || train_model(&run, &ds, model.clone(), &r, (4, true), 0, &device).unwrap();
+        assert_eq!(go().steps, 4);
+        let snap = snapshot(&run, 2).join("model.safetensors");
+        let complete = || snap.is_file() && read_seconds(&run).is_some_and(|s| s.step == 4);
+        assert!(complete());
+        // The snapshot lost after the step-4 checkpoint: a resume would never rewrite it.
+        std::fs::remove_dir_all(snapshot(&run, 2)).unwrap();
+        assert_eq!(go().steps, 4);
+        assert!(complete(), "snapshot not rewritten");
+        // No complete checkpoint (killed inside the first one): starts over, no error.
+        std::fs::remove_dir_all(RunDir::new(&run).resume_dir()).unwrap();
+        assert_eq!(go().steps, 4);
+        assert!(complete() && RunDir::new(&run).resume_state().is_file());
+    }
 }
