@@ -79,6 +79,13 @@ fn cpu_env(spec: &fastlewm_env::EnvSpec) -> EnvRecipe {
         ..demo_env(spec)
     };
     match spec.name {
+        // Measured 2026-12-22 (docs/results.md "Issue 25 in progress"): at 1,500 steps both
+        // models solve 90-98% of held-out starts; the curve's snapshots show where it levels.
+        "two-room" => EnvRecipe {
+            steps: 1500,
+            ablation_steps: 1500,
+            ..base
+        },
         // OGBench collects Cube episodes to the step limit, the oracle moving on to new targets.
         "cube" => EnvRecipe {
             full_length: true,
